@@ -1,0 +1,290 @@
+"""The command line: parse, call the API, print. The only importer of typer.
+
+Errors: anything wrong with what the user asked for exits 2 with a one-paragraph message and
+no traceback; a failure while working (unwritable folder, kernel error) exits 1.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+import time
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from .errors import MetagenError, ParameterError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="Design, check and virtually test the Poynting cylinder metamaterial.",
+)
+
+NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
+
+
+class Format(StrEnum):
+    stl = "stl"
+    threemf = "3mf"
+    both = "both"
+
+
+# ------------------------------------------------------------------- shared design options
+Layers = Annotated[int | None, typer.Option(help="Full rows of pores (l); h0 = layers * pitch_z.")]
+A = Annotated[float | None, typer.Option("--a", help="Contour shape a in s(u) (paper: -0.21).")]
+B = Annotated[float | None, typer.Option("--b", help="Contour shape b in s(u) (paper: 0.28).")]
+C = Annotated[float | None, typer.Option("--c", help="Pore size c, mm (paper: 4.7).")]
+MinBeam = Annotated[
+    float | None,
+    typer.Option(help="Solve c so the vertical mid-beam at the outer surface is this wide, mm."),
+]
+Pores = Annotated[int | None, typer.Option(help="Pores per ring (n).")]
+ROuter = Annotated[float | None, typer.Option(help="Outer radius, mm.")]
+RInner = Annotated[float | None, typer.Option(help="Inner radius, mm.")]
+PitchZ = Annotated[float | None, typer.Option(help="Axial pitch, mm (paper: 40.1 / 4).")]
+ClampHeight = Annotated[float | None, typer.Option(help="O-ring clamp height, mm.")]
+NoClamps = Annotated[bool, typer.Option("--no-clamps", help="Omit the O-ring clamps.")]
+Tolerance = Annotated[
+    float | None,
+    typer.Option(help="Chord tolerance, mm: how far any facet may stray from the exact surface."),
+]
+Template = Annotated[
+    str | None, typer.Option(help="Preset NAME (templates/NAME.toml) or PATH; flags override it.")
+]
+
+
+def _version(value: bool):
+    if value:
+        from . import __version__
+
+        typer.echo(f"metagen {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+):
+    """Design, check and virtually test the Poynting cylinder metamaterial."""
+
+
+def design_from_options(template, **opts):
+    """The Design the flags describe: defaults < template < flags."""
+    from .design import Design
+    from .io.templates import template_design
+
+    no_clamps = opts.pop("no_clamps", False)
+    given = {k: v for k, v in opts.items() if v is not None}
+    if no_clamps:
+        given["clamps"] = False
+    if "c" in given and "min_beam" in given:
+        raise ParameterError(
+            "--c and --min-beam",
+            (given["c"], given["min_beam"]),
+            "only one of them (min_beam determines c)",
+        )
+    if template:
+        return template_design(template, **given)
+    return Design(**given)
+
+
+def _fail(exc: BaseException) -> None:
+    typer.echo(f"metagen: error: {exc}", err=True)
+    raise typer.Exit(getattr(exc, "exit_code", 1))
+
+
+def _fmt(x, nd=3):
+    return f"{x:.{nd}f}" if isinstance(x, float) else str(x)
+
+
+def _summary(result, files, timings) -> str:
+    d, s, p = result.design, result.stats, result.printability
+    lo, li = d.ligaments_outer, d.ligaments_inner
+    rows = [
+        (
+            "design",
+            f"{d.layers} layers x {d.pores} pores, a = {d.a:g}, b = {d.b:g}, c = {d.c:.4g} mm",
+        ),
+        (
+            "shell",
+            f"r {d.r_inner:g}..{d.r_outer:g} mm, h0 = {d.h0:.4g} mm, "
+            f"total height {d.total_height:.4g} mm",
+        ),
+        (
+            "mid-beams (outer)",
+            f"vertical {lo.circumferential_mid:.3f} mm, horizontal {lo.axial_mid:.3f} mm",
+        ),
+        (
+            "hinges outer/inner",
+            f"vertical {lo.circumferential_hinge:.3f}/"
+            f"{li.circumferential_hinge:.3f} mm, horizontal "
+            f"{lo.axial_hinge:.3f}/{li.axial_hinge:.3f} mm",
+        ),
+        (
+            "mesh",
+            f"{s.triangles} triangles, genus {s.genus}, "
+            f"{'watertight' if s.watertight else 'NOT watertight'}, "
+            f"{s.bodies} bod{'y' if s.bodies == 1 else 'ies'}, "
+            f"{s.volume_mm3 / 1000:.2f} mL resin",
+        ),
+        ("tolerance", f"{d.tolerance:g} mm"),
+        ("printable", f"{p.verdict} on {p.printer}"),
+    ]
+    rows += [("  warning", w) for w in p.warnings] + [("  error", e) for e in p.errors]
+    rows.append(("timings", ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in timings.items())))
+    rows += [("wrote", f) for f in files]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
+
+
+@app.command()
+def build(
+    layers: Layers = None,
+    a: A = None,
+    b: B = None,
+    c: C = None,
+    min_beam: MinBeam = None,
+    pores: Pores = None,
+    r_outer: ROuter = None,
+    r_inner: RInner = None,
+    pitch_z: PitchZ = None,
+    clamp_height: ClampHeight = None,
+    no_clamps: NoClamps = False,
+    tolerance: Tolerance = None,
+    template: Template = None,
+    name: Annotated[str | None, typer.Option(help="Base name of the outputs.")] = None,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out"),
+    format: Annotated[Format, typer.Option("--format", help="Mesh files to write.")] = Format.both,
+    force: Annotated[
+        bool,
+        typer.Option(
+            help="Write the part even if it fails a printability check or the build volume."
+        ),
+    ] = False,
+    no_png: Annotated[bool, typer.Option("--no-png", help="Skip the rendered picture.")] = False,
+    printer: Annotated[str, typer.Option(help="Printer profile NAME or PATH.")] = "form2-elastic",
+):
+    """Carve the part, check it will print, and write STL, 3MF, JSON and a PNG."""
+    t_start = time.perf_counter()
+    try:
+        from .api import build as api_build
+        from .io.atomic import ensure_dir, write_all
+        from .io.meshfiles import stl_bytes, threemf_bytes
+        from .io.report import build_report, json_bytes
+        from .io.templates import load_printer, load_template
+
+        design = design_from_options(
+            template,
+            layers=layers,
+            a=a,
+            b=b,
+            c=c,
+            min_beam=min_beam,
+            pores=pores,
+            r_outer=r_outer,
+            r_inner=r_inner,
+            pitch_z=pitch_z,
+            clamp_height=clamp_height,
+            no_clamps=no_clamps,
+            tolerance=tolerance,
+        )
+        if name is None:
+            name = load_template(template)[1].get("name", "part") if template else "part"
+        if not NAME_RE.match(name) or ".." in name:
+            raise ParameterError(
+                "--name",
+                name,
+                "a plain file name: letters, digits, '.', '_' "
+                "or '-', not starting with '.', no path separators or '..'",
+            )
+        profile = load_printer(printer)
+        result = api_build(design, profile, force=force)
+        out_dir = ensure_dir(out)
+        timings = {"geometry": result.timings_s["geometry"]}
+        t0 = time.perf_counter()
+        blobs = {}
+        if format in (Format.stl, Format.both):
+            blobs[out_dir / f"{name}.stl"] = stl_bytes(result.vertices, result.faces)
+        if format in (Format.threemf, Format.both):
+            blobs[out_dir / f"{name}.3mf"] = threemf_bytes(result.vertices, result.faces)
+        timings["export"] = time.perf_counter() - t0
+        if not no_png:
+            from .io.render import render_png
+
+            t0 = time.perf_counter()
+            blobs[out_dir / f"{name}.png"] = render_png(
+                result.vertices,
+                result.faces,
+                title=f"{name}: {design.layers} layers, a = {design.a:g}, b = {design.b:g}, "
+                f"c = {design.c:.3g} mm",
+            )
+            timings["png"] = time.perf_counter() - t0
+        timings["checks"] = result.timings_s["checks"]
+        json_path = out_dir / f"{name}.json"
+        files = [str(p) for p in [*blobs, json_path]]
+        timings["total"] = time.perf_counter() - t_start
+        report = build_report(result, name, files, timings)
+        blobs[json_path] = json_bytes(report)
+        write_all(blobs)
+    except MetagenError as exc:
+        _fail(exc)
+    typer.echo(_summary(result, files, timings))
+
+
+class BenchWhat(StrEnum):
+    geometry = "geometry"
+    all = "all"
+
+
+@app.command()
+def bench(
+    what: Annotated[BenchWhat, typer.Argument(help="Which half to benchmark.")] = BenchWhat.all,
+    repeats: Annotated[int, typer.Option(help="Repeats per timing (median).")] = 7,
+    quick: Annotated[bool, typer.Option(help="Fewer sizes and repeats (a smoke run).")] = False,
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    out: Annotated[Path, typer.Option(help="Folder for CSV tables and charts.")] = Path(
+        "out/bench"
+    ),
+):
+    """Time the geometry (and model) against their baselines, side by side in one run."""
+    try:
+        from . import bench as B
+        from .io.atomic import ensure_dir, write_all
+        from .io.report import csv_bytes, json_bytes
+
+        result = {"geometry": B.run_geometry(repeats=repeats, quick=quick)}
+        folder = ensure_dir(out)
+        g = result["geometry"]
+        write_all(
+            {
+                folder / "geometry_strategies.csv": csv_bytes(g["strategies"]),
+                folder / "geometry_scaling.csv": csv_bytes(g["scaling"]),
+            }
+        )
+    except MetagenError as exc:
+        _fail(exc)
+    if json_out:
+        typer.echo(json_bytes(result).decode())
+    else:
+        typer.echo(B.format_geometry(result["geometry"]))
+
+
+def main():
+    """Console entry point."""
+    try:
+        app()
+    except KeyboardInterrupt:
+        typer.echo("metagen: interrupted; no partial file was left in place", err=True)
+        sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,28 @@
+import os
+import sys
+
+import pytest
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+from metagen.api import build  # noqa: E402
+from metagen.design import Design  # noqa: E402
+
+try:
+    from hypothesis import settings
+
+    settings.register_profile("ci", max_examples=12, deadline=None)
+    settings.register_profile("long", max_examples=500, deadline=None)
+    settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+except ImportError:  # hypothesis is a test extra
+    pass
+
+
+@pytest.fixture(scope="session")
+def paper():
+    return Design()
+
+
+@pytest.fixture(scope="session")
+def paper_build(paper):
+    return build(paper)

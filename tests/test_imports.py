@@ -1,0 +1,73 @@
+"""The rooms' doors are one-way: geometry and model never import each other, only the CLI
+imports typer, only io writes files, the design imports no heavy package."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "metagen"
+
+
+def imports_of(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text())
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = "." * node.level + (node.module or "")
+            found.add(base)
+            found |= {f"{base}.{a.name}" for a in node.names}
+    return found
+
+
+def files(room: str):
+    p = PKG / room
+    return [p] if p.suffix == ".py" else sorted(p.rglob("*.py"))
+
+
+FORBIDDEN = {
+    "design.py": (
+        "trimesh",
+        "manifold3d",
+        "scipy",
+        "matplotlib",
+        "typer",
+        ".geometry",
+        ".model",
+        ".io",
+    ),
+    "shape.py": ("trimesh", "manifold3d", "scipy", "matplotlib", "typer", ".design"),
+    "geometry": ("trimesh", "scipy", "matplotlib", "typer", "..model", "..io", "..cli"),
+    "model": ("trimesh", "manifold3d", "matplotlib", "typer", "..geometry", "..io", "..cli"),
+    "io": ("typer", "..cli"),
+    "printability.py": ("typer", "manifold3d", ".geometry", ".model"),
+}
+
+
+@pytest.mark.parametrize("room", sorted(FORBIDDEN))
+def test_one_way_doors(room):
+    for path in files(room):
+        for imp in imports_of(path):
+            for bad in FORBIDDEN[room]:
+                assert not (imp == bad or imp.startswith(bad + ".")), f"{path.name} imports {imp}"
+
+
+def test_only_cli_imports_typer():
+    for path in PKG.rglob("*.py"):
+        if path.name != "cli.py":
+            assert not any(i.split(".")[0] == "typer" for i in imports_of(path)), path
+
+
+def test_no_print_in_the_library():
+    for path in PKG.rglob("*.py"):
+        if path.name == "cli.py":
+            continue
+        tree = ast.parse(path.read_text())
+        calls = [
+            n
+            for n in ast.walk(tree)
+            if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id == "print"
+        ]
+        assert not calls, path
