@@ -56,6 +56,72 @@ Template = Annotated[
 ]
 
 
+K = Annotated[float | None, typer.Option("--k", help="Stretching stiffness k, N/m (paper 1331).")]
+KB = Annotated[
+    float | None, typer.Option("--kb", help="Bending stiffness k_b, N m (paper 8.4e-4).")
+]
+Alpha = Annotated[float | None, typer.Option(help="Arm spread alpha, rad (paper 0.54).")]
+ArmRadius = Annotated[float | None, typer.Option(help="Arm distance r, mm (paper 4.7).")]
+Youngs = Annotated[float | None, typer.Option(help="Young's modulus Y, MPa (paper 3.63).")]
+Deltas = Annotated[
+    str | None,
+    typer.Option(
+        "--delta",
+        help="Pre-compressions: a list 0.05,0.1,0.13 or a range START:STOP:STEP "
+        "(inclusive; default 0:0.25:0.005).",
+    ),
+]
+Method = Annotated[str, typer.Option(help="Solver: chain, newton, lbfgs or nelder-mead.")]
+
+
+def parse_deltas(text: str | None):
+    """'0.05,0.1' or '0:0.25:0.005' (inclusive) into an array; None keeps the default."""
+    import numpy as np
+
+    if text is None:
+        return None
+    try:
+        if ":" in text:
+            start, stop, step = (float(x) for x in text.split(":"))
+            if not step > 0 or stop < start:
+                raise ValueError
+            n = int(round((stop - start) / step)) + 1
+            if n > 10_000:
+                raise ValueError
+            return np.round(start + step * np.arange(n), 12)
+        return np.array([float(x) for x in text.split(",") if x.strip()])
+    except ValueError:
+        raise ParameterError(
+            "--delta",
+            text,
+            "a list like 0.05,0.1,0.13 or a range "
+            "START:STOP:STEP with STEP > 0 (at most 10000 points)",
+        ) from None
+
+
+def model_from_options(
+    design, k=None, kb=None, alpha=None, arm_radius=None, youngs=None, template_model=None
+):
+    """Model constants for the design: mapped from it, then template [model], then flags."""
+    from .model import params_from_design
+
+    tm = dict(template_model or {})
+    y = youngs if youngs is not None else tm.get("youngs")
+    p = params_from_design(design, youngs=None if y is None else y * 1e6)
+    over = {
+        "k": k if k is not None else tm.get("k"),
+        "kb": kb if kb is not None else tm.get("kb"),
+        "alpha": alpha if alpha is not None else tm.get("alpha"),
+    }
+    r = arm_radius if arm_radius is not None else tm.get("arm_radius")
+    over["r"] = None if r is None else r * 1e-3
+    names = {"k": "--k", "kb": "--kb", "alpha": "--alpha", "r": "--arm-radius"}
+    try:
+        return p.with_overrides(**over)
+    except ParameterError as exc:
+        raise ParameterError(names.get(exc.name, exc.name), exc.value, exc.expected) from exc
+
+
 def _version(value: bool):
     if value:
         from . import __version__
@@ -228,15 +294,244 @@ def build(
             )
             timings["png"] = time.perf_counter() - t0
         timings["checks"] = result.timings_s["checks"]
+        t0 = time.perf_counter()
+        from .model import params_from_design
+        from .model import predict as model_predict
+
+        prediction = model_predict(params_from_design(design)).to_dict()
+        timings["prediction"] = time.perf_counter() - t0
         json_path = out_dir / f"{name}.json"
         files = [str(p) for p in [*blobs, json_path]]
         timings["total"] = time.perf_counter() - t_start
-        report = build_report(result, name, files, timings)
+        report = build_report(result, name, files, timings, prediction)
         blobs[json_path] = json_bytes(report)
         write_all(blobs)
     except MetagenError as exc:
         _fail(exc)
     typer.echo(_summary(result, files, timings))
+    typer.echo(_table(_prediction_lines(prediction)))
+
+
+def _prediction_lines(pr: dict) -> list[tuple[str, str]]:
+    m = pr["model"]
+    rows = [
+        (
+            "model",
+            f"{m['name']}; method {m['method']}"
+            + (
+                " (EXTRAPOLATION: " + "; ".join(m["extrapolation_reasons"]) + ")"
+                if m["extrapolation"]
+                else ""
+            ),
+        ),
+        ("delta_b", f"{pr['delta_b']:.5f} (model), {pr['delta_b_formula']:.5f} (paper's formula)"),
+        ("delta_c", f"{pr['delta_c']:.5f} (model), {pr['delta_c_formula']:.5f} (paper's formula)"),
+        (
+            "twist",
+            f"phi = {pr['twist_coefficient']:.3f} sqrt(delta - delta_b) (fit), "
+            f"{pr['twist_coefficient_formula']:.3f} (analytic)",
+        ),
+    ]
+    for r in pr["regimes"]:
+        rows.append(("G_n", f"{r['G_n_sign']} for delta {r['from']:.3f}..{r['to']:.3f}"))
+    pk = pr["G_n_peak"]
+    rows.append(("G_n peak", f"{pk['G_n_over_Y']:.4f} Y at delta = {pk['delta']:.3f}"))
+    sv = pr["solver"]
+    rows.append(
+        (
+            "solver",
+            f"{'converged' if sv['converged'] else 'NOT converged'}, "
+            f"max residual {sv['max_residual_N_m']:.1e} N m, "
+            f"{sv['snaps']} snaps followed",
+        )
+    )
+    return rows
+
+
+def _table(rows) -> str:
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
+
+
+@app.command()
+def predict(
+    layers: Layers = None,
+    a: A = None,
+    b: B = None,
+    c: C = None,
+    min_beam: MinBeam = None,
+    pores: Pores = None,
+    r_outer: ROuter = None,
+    r_inner: RInner = None,
+    pitch_z: PitchZ = None,
+    clamp_height: ClampHeight = None,
+    no_clamps: NoClamps = False,
+    tolerance: Tolerance = None,
+    template: Template = None,
+    k: K = None,
+    kb: KB = None,
+    alpha: Alpha = None,
+    arm_radius: ArmRadius = None,
+    youngs: Youngs = None,
+    delta: Deltas = None,
+    method: Method = "chain",
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+):
+    """Predict delta_b, delta_c, the twist law and G_n, G_s over pre-compression (no mesh)."""
+    try:
+        pr = _predict_for(
+            template,
+            dict(
+                layers=layers,
+                a=a,
+                b=b,
+                c=c,
+                min_beam=min_beam,
+                pores=pores,
+                r_outer=r_outer,
+                r_inner=r_inner,
+                pitch_z=pitch_z,
+                clamp_height=clamp_height,
+                no_clamps=no_clamps,
+                tolerance=tolerance,
+            ),
+            dict(k=k, kb=kb, alpha=alpha, arm_radius=arm_radius, youngs=youngs),
+            delta,
+            method,
+        )
+    except MetagenError as exc:
+        _fail(exc)
+    if json_out:
+        from .io.report import json_bytes
+
+        typer.echo(json_bytes(pr).decode(), nl=False)
+    else:
+        typer.echo(_table(_prediction_lines(pr)))
+        typer.echo(
+            "moduli (G_n/Y, G_s/Y):  "
+            + ", ".join(
+                f"{m['delta']:.3f}: {m['G_n_over_Y']:+.4f} {m['G_s_over_Y']:+.4f}"
+                for m in pr["moduli"][:: max(1, len(pr["moduli"]) // 10)]
+            )
+        )
+
+
+def _predict_for(template, design_opts, model_opts, delta, method) -> dict:
+    from .io.templates import load_template
+    from .model import METHODS
+    from .model import predict as model_predict
+
+    if method not in METHODS:
+        raise ParameterError("--method", method, "one of " + ", ".join(METHODS))
+    design = design_from_options(template, **design_opts)
+    tm = load_template(template)[2] if template else {}
+    params = model_from_options(design, template_model=tm, **model_opts)
+    return model_predict(params, parse_deltas(delta), method=method).to_dict()
+
+
+@app.command("test")
+def test_harness(
+    layers: Layers = None,
+    a: A = None,
+    b: B = None,
+    c: C = None,
+    min_beam: MinBeam = None,
+    pores: Pores = None,
+    r_outer: ROuter = None,
+    r_inner: RInner = None,
+    pitch_z: PitchZ = None,
+    clamp_height: ClampHeight = None,
+    no_clamps: NoClamps = False,
+    tolerance: Tolerance = None,
+    template: Template = None,
+    k: K = None,
+    kb: KB = None,
+    alpha: Alpha = None,
+    arm_radius: ArmRadius = None,
+    youngs: Youngs = None,
+    delta: Deltas = None,
+    method: Method = "chain",
+    name: Annotated[str | None, typer.Option(help="Subfolder of --out for the results.")] = None,
+    out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out"),
+):
+    """Run the paper's rheometer experiments on the model: CSV and PNG into OUT/NAME/."""
+    try:
+        from . import harness
+        from .io.templates import load_template
+        from .model import METHODS
+
+        if method not in METHODS:
+            raise ParameterError("--method", method, "one of " + ", ".join(METHODS))
+        design = design_from_options(
+            template,
+            layers=layers,
+            a=a,
+            b=b,
+            c=c,
+            min_beam=min_beam,
+            pores=pores,
+            r_outer=r_outer,
+            r_inner=r_inner,
+            pitch_z=pitch_z,
+            clamp_height=clamp_height,
+            no_clamps=no_clamps,
+            tolerance=tolerance,
+        )
+        meta = load_template(template) if template else ({}, {}, {})
+        name = name or meta[1].get("name", "part")
+        _check_name(name)
+        params = model_from_options(
+            design,
+            k=k,
+            kb=kb,
+            alpha=alpha,
+            arm_radius=arm_radius,
+            youngs=youngs,
+            template_model=meta[2],
+        )
+        stages = {"fixed gap": 0, "fixed load": 0, "large torsion": 0}
+        with typer.progressbar(length=100, label="experiments", file=sys.stderr) as bar:
+            done = [0]
+
+            def progress(stage, k_, n_):
+                if stage in stages:
+                    stages[stage] = k_ / n_
+                frac = (
+                    1
+                    + 4 * stages["fixed gap"]
+                    + 2 * stages["fixed load"]
+                    + 6 * stages["large torsion"]
+                ) / 13
+                bar.update(int(100 * frac) - done[0])
+                done[0] = int(100 * frac)
+
+            data = harness.run(params, method=method, deltas=parse_deltas(delta), progress=progress)
+        files = harness.write(data, Path(out) / name)
+        summ = harness.summary(data)
+    except MetagenError as exc:
+        _fail(exc)
+    rows = [
+        ("twist", f"phi = {summ['twist_coefficient']:.3f} sqrt(delta - delta_b)"),
+        (
+            "large torsion",
+            f"{summ['large_torsion_normal_force_peaks_loading']} normal-force "
+            f"peaks on loading (+ and -), snaps at phi = "
+            + ", ".join(f"{x:.2f}" for x in summ["large_torsion_snap_phi_rad"]),
+        ),
+        ("solver", "all converged" if summ["all_converged"] else "NOT all converged"),
+    ]
+    rows += [("wrote", str(f)) for f in files]
+    typer.echo(_table(rows))
+
+
+def _check_name(name: str) -> None:
+    if not NAME_RE.match(name) or ".." in name:
+        raise ParameterError(
+            "--name",
+            name,
+            "a plain file name: letters, digits, '.', '_' "
+            "or '-', not starting with '.', no path separators or '..'",
+        )
 
 
 class BenchWhat(StrEnum):

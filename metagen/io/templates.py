@@ -31,6 +31,7 @@ FLOAT_KEYS = {
 }
 INT_KEYS = {"layers", "pores"}
 BOOL_KEYS = {"clamps"}
+MODEL_KEYS = {"k": "N/m", "kb": "N m", "alpha": "rad", "arm_radius": "mm", "youngs": "MPa"}
 
 
 def resolve(name_or_path: str, folder: Path = TEMPLATE_DIR) -> Path:
@@ -83,6 +84,13 @@ def load_template(name_or_path: str) -> tuple[dict, dict, dict]:
         elif key == "model":
             if not isinstance(value, dict):
                 raise ParameterError(f"model in {path}", value, "a [model] table")
+            for k in value:
+                if k not in MODEL_KEYS:
+                    raise ParameterError(
+                        f"key 'model.{k}' in {path}",
+                        value[k],
+                        f"one of: {', '.join(sorted(MODEL_KEYS))}",
+                    )
             model = {k: _typed(path, f"model.{k}", v, float) for k, v in value.items()}
         elif key in FLOAT_KEYS:
             design[key] = _typed(path, key, value, float)

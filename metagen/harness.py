@@ -1,0 +1,254 @@
+"""The virtual test harness: the paper's rheometer experiments on the model, as CSV and PNG.
+
+Each experiment writes ``<out>/<name>/<experiment>.csv`` and ``.png`` (atomically):
+
+- ``compression``: torsion-free and clamped compression, sigma / Y and phi against delta
+  (Fig. 2d, 2e), with the square-root fit;
+- ``fixed_gap``: F + F_n and F_s against phi over pre-compressions, and G_n / Y, G_s / Y
+  against delta (Fig. 3c-f), with the exact phi -> 0 limits and the fixed-load moduli;
+- ``fixed_load``: axial strain and F_s against phi under fixed loads (Fig. 3a, 3b);
+- ``large_torsion``: a full +- torsion cycle at delta = 0.13 (Fig. 4c, 4e).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .model import chain
+from .model import experiments as X
+from .model.params import ModelParams
+from .model.predict import DEFAULT_DELTAS
+
+EXPERIMENTS = ("compression", "fixed_gap", "fixed_load", "large_torsion")
+
+
+def _curve_indices(deltas, wanted=(0.0, 0.01, 0.05, 0.1, 0.12, 0.13, 0.15, 0.2)):
+    return sorted({int(np.argmin(np.abs(deltas - w))) for w in wanted})
+
+
+def run(
+    p: ModelParams,
+    *,
+    method: str = "chain",
+    deltas=None,
+    large_phi_max: float = 3.0,
+    large_steps: int = 150,
+    progress=None,
+) -> dict:
+    """Every experiment's data (no files). ``progress(stage, done, total)`` reports."""
+
+    def tick(stage):
+        return (lambda k, n: progress(stage, k, n)) if progress else None
+
+    db, dc = chain.delta_b(p), chain.delta_c(p)
+    d_comp = np.round(np.linspace(0.0, 0.25, 101), 10)
+    free = X.compression(p, d_comp, clamped=False, method=method)
+    clamped = X.compression(p, d_comp, clamped=True, method=method)
+    A = X.twist_fit(p, free, dc)
+    if progress:
+        progress("compression", 1, 1)
+    d = DEFAULT_DELTAS if deltas is None else np.asarray(deltas, float)
+    tor = X.fixed_gap_torsion(p, d, method=method, progress=tick("fixed gap"))
+    gn_lim, gs_lim = X.exact_limits(p, d)
+    # fixed loads: the clamped compression's forces at a few pre-compressions
+    d_load = np.array([0.005, 0.01, 0.03, 0.08, 0.11, 0.12, 0.13, 0.15, 0.2])
+    forces = np.interp(d_load, d_comp, clamped.F)
+    load = X.fixed_load_torsion(p, forces, progress=tick("fixed load"))
+    big = X.large_torsion(
+        p, 0.13, phi_max=large_phi_max, steps=large_steps, progress=tick("large torsion")
+    )
+    return {
+        "params": p,
+        "delta_b": db,
+        "delta_c": dc,
+        "compression": {
+            "delta": d_comp,
+            "sigma_free": free.sigma_over_Y,
+            "sigma_clamped": clamped.sigma_over_Y,
+            "phi_free": free.phi,
+            "gamma_free": free.gamma,
+            "F_free": free.F,
+            "F_clamped": clamped.F,
+            "converged": free.converged & clamped.converged,
+            "residual": np.maximum(free.residual, clamped.residual),
+            "A": A,
+            "A_formula": chain.twist_coefficient_formula(p),
+            "delta_b": db,
+            "delta_c": dc,
+        },
+        "fixed_gap": {
+            "delta": d,
+            "phi": tor.phi,
+            "F": tor.path.F,
+            "Fs": tor.path.Fs,
+            "G_n": tor.G_n_over_Y,
+            "G_s": tor.G_s_over_Y,
+            "G_n_limit": gn_lim,
+            "G_s_limit": gs_lim,
+            "curves": _curve_indices(d),
+            "delta_b": db,
+            "delta_c": dc,
+            "converged": tor.path.converged.all(0),
+            "residual": tor.path.residual.max(0),
+            "snaps": tor.path.snapped.sum(0),
+            "delta_load": load["delta"],
+            "G_n_load": load["G_n_over_Y"],
+            "G_s_load": load["G_s_over_Y"],
+        },
+        "fixed_load": {
+            "force": forces,
+            "phi": load["phi"],
+            "strain": load["strain"],
+            "Fs": load["Fs"],
+            "delta": load["delta"],
+            "G_n": load["G_n_over_Y"],
+            "G_s": load["G_s_over_Y"],
+            "converged": load["converged"],
+            "residual": load["residual"],
+            "jumps": load["jumps"],
+        },
+        "large_torsion": {
+            **{k: v for k, v in big.items() if k != "path"},
+            "G_n": big["G_n_over_Y"],
+            "G_s": big["G_s_over_Y"],
+            "converged": big["path"].converged[:, 0],
+            "residual": big["path"].residual[:, 0],
+            "theta": big["path"].theta[:, 0],
+        },
+    }
+
+
+def tables(data: dict) -> dict[str, list[dict]]:
+    """CSV rows per experiment (every solve's convergence and residual included)."""
+    c = data["compression"]
+    comp = [
+        {
+            "delta": d,
+            "sigma_over_Y_torsion_free": sf,
+            "sigma_over_Y_clamped": sc,
+            "F_torsion_free_N": ff,
+            "F_clamped_N": fc,
+            "phi_torsion_free_rad": ph,
+            "converged": bool(ok),
+            "residual_N_m": r,
+        }
+        for d, sf, sc, ff, fc, ph, ok, r in zip(
+            c["delta"],
+            c["sigma_free"],
+            c["sigma_clamped"],
+            c["F_free"],
+            c["F_clamped"],
+            c["phi_free"],
+            c["converged"],
+            c["residual"],
+            strict=True,
+        )
+    ]
+    g = data["fixed_gap"]
+    gap = []
+    for i, d in enumerate(g["delta"]):
+        for k, ph in enumerate(g["phi"]):
+            gap.append(
+                {
+                    "delta": d,
+                    "phi_rad": ph,
+                    "F_plus_F_n_N": g["F"][k, i],
+                    "F_n_N": g["F"][k, i] - g["F"][0, i],
+                    "F_s_N": g["Fs"][k, i],
+                    "G_n_over_Y": g["G_n"][i],
+                    "G_s_over_Y": g["G_s"][i],
+                    "G_n_over_Y_limit": g["G_n_limit"][i],
+                    "G_s_over_Y_limit": g["G_s_limit"][i],
+                    "converged": bool(g["converged"][i]),
+                    "residual_N_m": g["residual"][i],
+                }
+            )
+    f = data["fixed_load"]
+    load = []
+    for i, force in enumerate(f["force"]):
+        for k, ph in enumerate(f["phi"]):
+            load.append(
+                {
+                    "F_N": force,
+                    "phi_rad": ph,
+                    "axial_strain": f["strain"][k, i],
+                    "F_s_N": f["Fs"][k, i],
+                    "G_n_over_Y": f["G_n"][i],
+                    "G_s_over_Y": f["G_s"][i],
+                    "converged": bool(f["converged"][i]),
+                    "gap_jumps": int(f["jumps"][i]),
+                    "residual_N_m": f["residual"][i],
+                }
+            )
+    b = data["large_torsion"]
+    big = [
+        {
+            "step": k,
+            "phi_rad": ph,
+            "F_plus_F_n_N": F,
+            "F_s_N": Fs,
+            "G_n_over_Y": gn,
+            "G_s_over_Y": gs,
+            "snapped": bool(sn),
+            "converged": bool(ok),
+            "residual_N_m": r,
+            **{f"theta_{j + 1}_rad": t for j, t in enumerate(th)},
+        }
+        for k, (ph, F, Fs, gn, gs, sn, ok, r, th) in enumerate(
+            zip(
+                b["phi"],
+                b["F"],
+                b["Fs"],
+                b["G_n"],
+                b["G_s"],
+                b["snapped"],
+                b["converged"],
+                b["residual"],
+                b["theta"],
+                strict=True,
+            )
+        )
+    ]
+    return {"compression": comp, "fixed_gap": gap, "fixed_load": load, "large_torsion": big}
+
+
+def write(data: dict, folder: Path) -> list[Path]:
+    """CSV and PNG of every experiment into ``folder`` (rendered first, then written)."""
+    from .io import plots
+    from .io.atomic import ensure_dir, write_all
+    from .io.report import csv_bytes
+
+    folder = ensure_dir(folder)
+    rows = tables(data)
+    draw = {
+        "compression": plots.compression_png,
+        "fixed_gap": plots.fixed_gap_png,
+        "fixed_load": plots.fixed_load_png,
+        "large_torsion": plots.large_torsion_png,
+    }
+    blobs = {}
+    for name in EXPERIMENTS:
+        blobs[folder / f"{name}.csv"] = csv_bytes(rows[name])
+        blobs[folder / f"{name}.png"] = draw[name](data[name])
+    return write_all(blobs)
+
+
+def summary(data: dict) -> dict:
+    """What the harness found, in numbers (for the CLI and the README)."""
+    b = data["large_torsion"]
+    phi, F = b["phi"], b["F"]
+    peaks = [i for i in range(1, len(F) - 1) if F[i] > F[i - 1] and F[i] >= F[i + 1]]
+    n = len(phi)
+    q = n // 4
+    load_idx = [i for i in peaks if i <= q or 2 * q <= i <= 3 * q]
+    snaps = np.flatnonzero(b["snapped"])
+    return {
+        "twist_coefficient": data["compression"]["A"],
+        "large_torsion_normal_force_peaks_loading": len(load_idx),
+        "large_torsion_peak_phi_rad": [float(phi[i]) for i in load_idx],
+        "large_torsion_snap_phi_rad": [float(phi[i]) for i in snaps],
+        "large_torsion_min_F_s_N": float(np.min(b["Fs"][: q + 1])),
+        "all_converged": bool(all(np.all(data[k]["converged"]) for k in EXPERIMENTS)),
+    }

@@ -1,0 +1,160 @@
+"""The chain method: closed forms from the single-beam branches, and exact global minima.
+
+With only the two sums constrained every beam carries the same end force (P, S), so each
+beam's tilt is a stationary point of one single-beam potential. Without shear (S = 0) the
+buckled branch is explicit in the tilt th: the tilt equation
+2 kb th + kc phi'(th) = a0 (1 + e) P sin th with e = -P cos th / (k a0) is a quadratic in P,
+
+    (cos th / k) P^2 - a0 P + Q(th) = 0,   Q = (2 kb th + kc phi'(th)) / sin th,
+
+whose smaller root continues the straight branch, and delta = 1 - (1 + e) cos th. Every
+uniform-magnitude state (torsion-free compression; clamped compression for even l, half the
+beams each way) is exact in closed form, which gives delta_b, delta_c and the twist law.
+
+For any held (delta, gamma) the column's equilibria are combinations of the single-beam
+branches: :func:`global_minimum` seeds Newton's method with every combination (m beams on the
+positive branch, l - m on the negative one, and the straight state), so it cannot be trapped
+on the symmetric saddle, and keeps the lowest-energy stable result.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .equilibrium import Loading, State, contact, newton
+from .params import ModelParams
+
+
+def delta_b(p: ModelParams) -> float:
+    """Exact onset of buckling: delta_b (1 - delta_b) = 2 kb / (k a0^2)."""
+    q = p.bending_ratio
+    if q >= 0.25:
+        return math.nan  # the beams never buckle before delta = 1/2: no onset
+    return 0.5 * (1.0 - math.sqrt(1.0 - 4.0 * q))
+
+
+def delta_b_formula(p: ModelParams) -> float:
+    """The paper's small-tilt approximation 2 kb / (k a0^2)."""
+    return p.bending_ratio
+
+
+def branch(p: ModelParams, theta):
+    """Uniform-magnitude buckled branch without shear, exact: (delta, P, e) at tilt |theta|.
+
+    NaN where the branch does not exist (the quadratic has no real root).
+    """
+    th = np.abs(np.asarray(theta, dtype=float))
+    _, d1, _ = contact(th, p.theta_c)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        Q = np.where(th > 0, (2.0 * p.kb * th + p.kc * d1) / np.sin(th), 2.0 * p.kb)
+        c = np.cos(th)
+        disc = p.a0**2 - 4.0 * c * Q / p.k
+        P = np.where(disc >= 0, (p.a0 - np.sqrt(np.maximum(disc, 0.0))) * p.k / (2.0 * c), np.nan)
+    e = -P * c / (p.k * p.a0)
+    delta = 1.0 - (1.0 + e) * c
+    return delta, P, e
+
+
+def tilt_at(p: ModelParams, delta) -> np.ndarray:
+    """|theta| of the uniform buckled branch at compression delta (0 before buckling):
+    the branch's delta(theta) is increasing, so bisection inverts it exactly."""
+    d = np.atleast_1d(np.asarray(delta, dtype=float))
+    out = np.zeros_like(d)
+    db = delta_b(p)
+    if not math.isfinite(db):
+        return out
+    todo = d > db
+    lo = np.zeros(todo.sum())
+    hi = np.full(todo.sum(), 0.5 * math.pi - 1e-9)
+    target = d[todo]
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        dm = branch(p, mid)[0]
+        up = np.isnan(dm) | (dm > target)
+        hi = np.where(up, mid, hi)
+        lo = np.where(up, lo, mid)
+    out[todo] = 0.5 * (lo + hi)
+    return out
+
+
+def delta_c(p: ModelParams) -> float:
+    """Exact onset of self-contact: the branch's compression at theta = theta_c."""
+    return float(branch(p, p.theta_c)[0])
+
+
+def delta_c_formula(p: ModelParams) -> float:
+    """The paper's approximation (1 - cos theta_c) + delta_b."""
+    return 1.0 - math.cos(p.theta_c) + delta_b_formula(p)
+
+
+def twist_coefficient_formula(p: ModelParams) -> float:
+    """The paper's analytic A in phi = A sqrt(delta - delta_b): (h0 / R) sqrt 2."""
+    return p.h0 / p.mean_radius * math.sqrt(2.0)
+
+
+def uniform_state(p: ModelParams, delta, signs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closed-form (theta, e, P) with |theta| from the branch and the given signs (B, l)."""
+    d = np.atleast_1d(np.asarray(delta, dtype=float))
+    th = tilt_at(p, d)
+    dd, P, e = branch(p, th)
+    straight = th == 0.0
+    P = np.where(straight, p.k * p.a0 * d, P)
+    e = np.where(straight, -d, e)
+    signs = np.asarray(signs, dtype=float)
+    theta = th[:, None] * signs
+    return theta, np.repeat(e[:, None], p.l, axis=1), P
+
+
+def seed_patterns(l: int) -> np.ndarray:
+    """Sign patterns covering every branch combination: m beams +, l - m beams -
+    (all + first, so of mirror-image minima the positive twist is kept)."""
+    return np.array([[1.0] * m + [-1.0] * (l - m) for m in range(l, -1, -1)])
+
+
+def global_minimum(p: ModelParams, loading: Loading, delta_guess, *, tol=1e-13) -> State:
+    """Lowest-energy stable equilibrium of each problem, from every branch combination.
+
+    ``delta_guess`` (B,) sets the seeds' tilt magnitude (the held compression, or the
+    compression a load is expected to give). The straight state is a seed too, and wins
+    where it is stable and lowest.
+    """
+    B, l = loading.size, p.l
+    pats = seed_patterns(l)
+    theta_list, e_list, P_list = [], [], []
+    for pat in pats:
+        th, e, P = uniform_state(p, delta_guess, np.tile(pat, (B, 1)))
+        theta_list.append(th)
+        e_list.append(e)
+        P_list.append(P)
+    d = np.atleast_1d(np.asarray(delta_guess, float))
+    theta_list.append(np.zeros((B, l)))
+    e_list.append(np.repeat(-d[:, None], l, axis=1))
+    P_list.append(p.k * p.a0 * d)
+    K = len(theta_list)
+    big = Loading(
+        np.tile(loading.height, K),
+        np.tile(loading.travel, K),
+        loading.hold_height,
+        loading.hold_travel,
+    )
+    st = newton(
+        p, big, np.concatenate(theta_list), np.concatenate(e_list), np.concatenate(P_list), tol=tol
+    )
+    E = np.where(st.stable, st.energy, np.inf).reshape(K, B)
+    # a loaded problem's potential includes the load's work
+    if not loading.hold_height or not loading.hold_travel:
+        from .equilibrium import lengths
+
+        H, X = lengths(p, st.theta, st.e)
+        extra = np.zeros_like(H)
+        if not loading.hold_height:
+            extra += st.P * H
+        if not loading.hold_travel:
+            extra -= st.S * X
+        E = np.where(st.stable, st.energy + extra, np.inf).reshape(K, B)
+    best = np.argmin(E, axis=0)
+    # equal energies (mirror images): prefer the first, deterministic
+    idx = best * B + np.arange(B)
+    return st.take(idx)

@@ -1,0 +1,292 @@
+"""The paper's rheometer experiments, run on the model (numpy; scipy only on snaps).
+
+Conventions: delta is the compression strain (h0 - h) / h0; the torsion is phi = (h0 / R) gamma
+with gamma the column's shear (the top's travel over h0); F = n P is the axial force, positive
+in compression; F_n = F(phi) - F(0) at a fixed gap, positive when torsion pushes the plates
+apart; F_s = n S the shear force at the mean radius. Moduli as the paper defines them:
+F_n = G_n J (phi / h)^2 and F_s = G_s J phi / (R h), h = h0 (1 - delta).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .chain import delta_b
+from .equilibrium import Loading, State, lengths
+from .params import ModelParams
+from .solve import solve
+
+PHI_FIT_MAX = 0.2  # rad: the paper fits below this torsion
+LOAD_RTOL = 1e-8  # fixed load: relative force error at which the gap counts as found
+
+
+@dataclass(frozen=True)
+class Path:
+    """A batch of problems followed through K loading steps: arrays (K, B, ...)."""
+
+    theta: np.ndarray
+    F: np.ndarray  # N, axial, compression positive
+    Fs: np.ndarray  # N, shear at the mean radius
+    strain: np.ndarray  # 1 - H / h0 (for loaded heights this moves)
+    converged: np.ndarray
+    residual: np.ndarray
+    stable: np.ndarray
+    snapped: np.ndarray  # where the state jumped to another branch on this step
+
+    @property
+    def all_converged(self) -> bool:
+        return bool(self.converged.all())
+
+
+def follow(
+    p: ModelParams, loadings: list[Loading], start: State, method: str = "chain", progress=None
+) -> Path:
+    """Continuation: each step starts from the previous equilibrium."""
+    rows = []
+    st = start
+    for k, ld in enumerate(loadings):
+        new = solve(p, ld, method=method, start=st) if k else st
+        jump = np.abs(np.sign(np.round(new.theta, 6)) - np.sign(np.round(st.theta, 6))).sum(1) > 0
+        H, _ = lengths(p, new.theta, new.e)
+        rows.append((new, jump if k else np.zeros(ld.size, bool), 1.0 - H / p.h0))
+        st = new
+        if progress is not None:
+            progress(k + 1, len(loadings))
+    stack = lambda f: np.stack([f(r) for r in rows])  # noqa: E731
+    return Path(
+        theta=stack(lambda r: r[0].theta),
+        F=stack(lambda r: p.n * r[0].P),
+        Fs=stack(lambda r: p.n * r[0].S),
+        strain=stack(lambda r: r[2]),
+        converged=stack(lambda r: r[0].converged),
+        residual=stack(lambda r: r[0].residual),
+        stable=stack(lambda r: r[0].stable),
+        snapped=stack(lambda r: r[1]),
+    )
+
+
+# ------------------------------------------------------------------------ compression
+@dataclass(frozen=True)
+class Compression:
+    delta: np.ndarray
+    F: np.ndarray
+    sigma_over_Y: np.ndarray
+    gamma: np.ndarray
+    phi: np.ndarray
+    theta: np.ndarray
+    converged: np.ndarray
+    residual: np.ndarray
+    boundary: str
+
+
+def compression(p: ModelParams, deltas, *, clamped: bool, method: str = "chain") -> Compression:
+    """Torsion-free (top free to turn, S = 0) or clamped (gamma = 0) compression: the
+    quasi-static global minimum at each compression."""
+    d = np.asarray(deltas, dtype=float)
+    ld = Loading.gap(p, d, 0.0) if clamped else Loading.torsion_free(p, d)
+    st = solve(p, ld, method=method, delta_guess=d)
+    _, X = lengths(p, st.theta, st.e)
+    gamma = X / p.h0
+    F = p.n * st.P
+    return Compression(
+        d,
+        F,
+        F / p.area / p.youngs,
+        gamma,
+        p.h0 / p.mean_radius * gamma,
+        st.theta,
+        st.converged,
+        st.residual,
+        "clamped" if clamped else "torsion-free",
+    )
+
+
+def twist_fit(p: ModelParams, comp: Compression, delta_c: float) -> float:
+    """Least-squares A in |phi| = A sqrt(delta - delta_b) over the buckling regime."""
+    db = delta_b(p)
+    sel = (comp.delta > db) & (comp.delta < delta_c)
+    x = np.sqrt(comp.delta[sel] - db)
+    y = np.abs(comp.phi[sel])
+    return float((x * y).sum() / (x * x).sum()) if sel.any() else math.nan
+
+
+# ----------------------------------------------------------------------- fixed gap
+@dataclass(frozen=True)
+class Torsion:
+    delta: np.ndarray  # (B,)
+    phi: np.ndarray  # (K,)
+    path: Path
+    G_n_over_Y: np.ndarray  # (B,) least-squares fits through the origin over phi
+    G_s_over_Y: np.ndarray
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def F_n(self) -> np.ndarray:
+        return self.path.F - self.path.F[0]
+
+
+def phi_grid(phi_max: float = PHI_FIT_MAX, steps: int = 21) -> np.ndarray:
+    return np.linspace(0.0, phi_max, steps)
+
+
+def fit_moduli(p: ModelParams, deltas, phi, F_n, F_s):
+    """G_n / Y and G_s / Y from fits through the origin, F_n = c phi^2 and F_s = c phi."""
+    h = p.h0 * (1.0 - np.asarray(deltas, float))
+    w2, w1 = phi**2, phi
+    c_n = (F_n * w2[:, None]).sum(0) / (w2**2).sum()
+    c_s = (F_s * w1[:, None]).sum(0) / (w1**2).sum()
+    G_n = c_n * h**2 / p.J
+    G_s = c_s * p.mean_radius * h / p.J
+    return G_n / p.youngs, G_s / p.youngs
+
+
+def fixed_gap_torsion(
+    p: ModelParams, deltas, phi=None, *, method: str = "chain", progress=None
+) -> Torsion:
+    """The paper's protocol: clamp at the pre-compression (the global minimum with gamma = 0),
+    then follow phi from 0 by continuation at the fixed gap; fit the moduli over phi."""
+    d = np.asarray(deltas, dtype=float)
+    phi = phi_grid() if phi is None else np.asarray(phi, float)
+    gammas = phi * p.mean_radius / p.h0
+    start = solve(p, Loading.gap(p, d, 0.0), method="chain", delta_guess=d)
+    loads = [Loading.gap(p, d, g) for g in gammas]
+    path = follow(p, loads, start, method=method, progress=progress)
+    F_n = path.F - path.F[0]
+    gn, gs = fit_moduli(p, d, phi, F_n, path.Fs)
+    return Torsion(d, phi, path, gn, gs)
+
+
+def exact_limits(p: ModelParams, deltas) -> tuple[np.ndarray, np.ndarray]:
+    """phi -> 0 limits of G_n / Y and G_s / Y before buckling (closed forms; NaN after).
+
+    Straight beams under P0 = k a0 delta, sheared by a small tilt th = X / (l a0 (1 - delta)):
+    dS/dX = (2 kb - k a0^2 delta (1 - delta)) / (l a0^2 (1 - delta)^2), and the second-order
+    change of P at the fixed gap, P2 = th^2 (2 kb / (a0 (1 - delta)) - k a0 / 2).
+    """
+    d = np.asarray(deltas, dtype=float)
+    k, kb, a0, l, R = p.k, p.kb, p.a0, p.l, p.mean_radius
+    h = p.h0 * (1.0 - d)
+    dSdX = (2 * kb - k * a0**2 * d * (1 - d)) / (l * a0**2 * (1 - d) ** 2)
+    G_s = p.n * R**2 * h * dSdX / p.J
+    G_n = p.n * R**2 * (2 * kb / (a0 * (1 - d)) - k * a0 / 2) / p.J
+    pre = d < delta_b(p)
+    return np.where(pre, G_n / p.youngs, np.nan), np.where(pre, G_s / p.youngs, np.nan)
+
+
+# ----------------------------------------------------------------------- fixed load
+def fixed_load_torsion(p: ModelParams, forces, phi=None, *, progress=None) -> dict:
+    """Clamped under a fixed axial force F (N), then torsion at that force: the axial strain
+    delta + delta_n and F_s against phi (Fig. 3a, b), and the moduli.
+
+    The gap follows the load: at each phi the compression is adjusted (secant iterations on
+    the fixed-gap equilibrium, continued from the previous one) until the axial force is F
+    again, so the path is the fixed-gap one with the plates free to move apart.
+    """
+    F0 = np.asarray(forces, dtype=float)
+    phi = phi_grid() if phi is None else np.asarray(phi, float)
+    gammas = phi * p.mean_radius / p.h0
+    grid = np.linspace(0.0, 0.35, 701)
+    comp = compression(p, grid, clamped=True)
+    mono = np.maximum.accumulate(comp.F)
+    d = np.interp(F0, mono, grid)  # the clamped compression at this force
+    st = solve(p, Loading.gap(p, d, 0.0), method="chain", delta_guess=d)
+    B = len(F0)
+    strain, Fs, resid = (np.zeros((len(phi), B)) for _ in range(3))
+    conv, jumps = np.zeros((len(phi), B), bool), np.zeros((len(phi), B), bool)
+    slope0 = np.gradient(mono, grid)
+    for k, g in enumerate(gammas):
+        lo, hi = np.full(B, np.nan), np.full(B, np.nan)  # brackets: F(lo) < F0 < F(hi)
+        d_prev = F_prev = None
+        for _ in range(60):
+            st_k = solve(p, Loading.gap(p, d, g), start=st)
+            err = p.n * st_k.P - F0
+            ok = np.abs(err) <= LOAD_RTOL * np.maximum(np.abs(F0), 1e-3)
+            if ok.all():
+                break
+            lo = np.where(err < 0, np.fmax(lo, d), lo)
+            hi = np.where(err > 0, np.fmin(hi, d), hi)
+            if d_prev is None:
+                slope = np.interp(d, grid, slope0)
+            else:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    slope = (err - F_prev) / (d - d_prev)
+            slope = np.where(np.isfinite(slope) & (slope > 1e-3), slope, 1e-3)
+            d_prev, F_prev = d.copy(), err
+            step = np.clip(d - err / slope, 0.0, 0.9)
+            # a secant step that leaves the bracket (a jump of the force) bisects instead
+            both = np.isfinite(lo) & np.isfinite(hi)
+            out = both & ((step <= lo) | (step >= hi))
+            step = np.where(out, 0.5 * (lo + hi), step)
+            done = ok | (both & (hi - lo < 1e-12))
+            d = np.where(done, d, step)
+            if done.all():
+                break
+        st = st_k
+        strain[k], Fs[k] = d, p.n * st.S
+        conv[k], resid[k] = st.stable, st.residual
+        jumps[k] = ~ok  # the force has no root here: under load the gap jumps (a snap)
+        if progress is not None:
+            progress(k + 1, len(phi))
+    d0 = strain[0]
+    dn = strain - d0
+    # the paper rescales the quadratic coefficient of the strain by J / (A_s Y_eff h^2), with
+    # A_s Y_eff = dF / d delta at the operating point
+    stiff = np.interp(d0, grid, np.gradient(mono, grid))
+    c = -(dn * phi[:, None] ** 2).sum(0) / (phi**4).sum()
+    h = p.h0 * (1.0 - d0)
+    G_n = c * stiff * h**2 / p.J / p.youngs
+    c_s = (Fs * phi[:, None]).sum(0) / (phi**2).sum()
+    G_s = c_s * p.mean_radius * h / p.J / p.youngs
+    return {
+        "force": F0,
+        "delta": d0,
+        "phi": phi,
+        "strain": strain,
+        "Fs": Fs,
+        "converged": conv.all(0),
+        "residual": resid.max(0),
+        "jumps": jumps.sum(0),
+        "G_n_over_Y": G_n,
+        "G_s_over_Y": G_s,
+    }
+
+
+# ------------------------------------------------------------------ large torsion cycle
+def cycle_phi(phi_max: float, steps: int) -> np.ndarray:
+    """0 -> +phi_max -> -phi_max -> 0, ``steps`` per quarter."""
+    q = np.linspace(0.0, phi_max, steps + 1)
+    return np.concatenate([q, q[::-1][1:], -q[1:], -q[::-1][1:]])
+
+
+def large_torsion(
+    p: ModelParams, delta: float = 0.13, phi_max: float = 3.0, steps: int = 150, progress=None
+) -> dict:
+    """Fixed-gap torsion over a full +- cycle at one pre-compression, by continuation (snaps
+    released by descent); G_n = (h^2 / 2J) d^2 F_n / d phi^2, G_s = (R h / J) dF_s / d phi."""
+    phi = cycle_phi(phi_max, steps)
+    gammas = phi * p.mean_radius / p.h0
+    d = np.array([delta])
+    start = solve(p, Loading.gap(p, d, 0.0), method="chain", delta_guess=d)
+    path = follow(p, [Loading.gap(p, d, g) for g in gammas], start, progress=progress)
+    F = path.F[:, 0]
+    Fs = path.Fs[:, 0]
+    h = p.h0 * (1.0 - delta)
+    dphi = np.gradient(phi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dF = np.gradient(F) / dphi
+        G_n = h**2 / (2 * p.J) * np.gradient(dF) / dphi / p.youngs
+        G_s = p.mean_radius * h / p.J * np.gradient(Fs) / dphi / p.youngs
+    return {
+        "delta": delta,
+        "phi": phi,
+        "F": F,
+        "F_n": F - F[0],
+        "Fs": Fs,
+        "G_n_over_Y": G_n,
+        "G_s_over_Y": G_s,
+        "snapped": path.snapped[:, 0],
+        "path": path,
+    }

@@ -1,0 +1,246 @@
+"""The spring-network model's constants and how they follow from a design.
+
+The paper's model (Ghorbani et al., "Modeling"): one column of l vertical beams of rest length
+a0 in series, beam i tilted by theta_i and strained by e_i, with energy
+
+    E = k_b sum th_i^2 + 1/2 k a0^2 sum e_i^2 + k r^2 sum (|th_i| - th_c)^2 H(|th_i| - th_c)
+
+and theta_c = pi/2 - 2 alpha. n columns make the cylinder. SI units inside the model (m, N,
+N m, Pa); lengths come from the design in mm and are converted here, once.
+
+The mapping from a design to (k, k_b, r, alpha) is calibrated so the paper's design returns the
+paper's constants exactly; for other designs each constant scales with the geometric quantity
+that controls it (see :func:`params_from_design` and docs/model.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..design import Design
+from ..errors import ParameterError
+from ..shape import hinge_gaps, s_of_u
+
+MM = 1e-3
+PAPER_K = 1331.0  # N/m, from the paper's pre-buckling compression
+PAPER_KB = 8.4e-4  # N m, calibrated to delta_b = 0.012
+PAPER_ALPHA = 0.54  # rad
+PAPER_R_MM = 4.7  # mm, the arms' distance from the beam's ends (= c in the paper)
+PAPER_Y = 3.63e6  # Pa, Elastic resin (bulk compression test)
+
+
+def _positive(name, value, unit, allow_zero=False):
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok or value < 0 or (value == 0 and not allow_zero):
+        raise ParameterError(
+            name, value, f"a finite number {'>= 0' if allow_zero else '> 0'} {unit}"
+        )
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """Constants of one column network (SI units). ``source`` says where each came from."""
+
+    n: int = 8
+    l: int = 4
+    a0: float = 10.025 * MM
+    r_outer: float = 12.5 * MM
+    r_inner: float = 7.5 * MM
+    k: float = PAPER_K
+    kb: float = PAPER_KB
+    alpha: float = PAPER_ALPHA
+    r: float = PAPER_R_MM * MM
+    youngs: float = PAPER_Y
+    source: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self):
+        for name in ("n", "l"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ParameterError(name, v, "a positive integer")
+        _positive("k", self.k, "N/m")
+        _positive("kb", self.kb, "N m")
+        _positive("arm_radius", self.r, "m")
+        _positive("youngs", self.youngs, "Pa")
+        _positive("a0", self.a0, "m")
+        a = self.alpha
+        if isinstance(a, bool) or not isinstance(a, (int, float)) or not (0.0 < a < math.pi / 4):
+            raise ParameterError(
+                "alpha",
+                a,
+                "an angle in (0, pi/4) rad, so that theta_c = pi/2 - 2 alpha lies in (0, pi/2)",
+            )
+        if not (0.0 < self.r_inner < self.r_outer):
+            raise ParameterError("r_inner", self.r_inner, f"a radius in (0, {self.r_outer})")
+
+    @property
+    def theta_c(self) -> float:
+        """Contact tilt pi/2 - 2 alpha (rad)."""
+        return 0.5 * math.pi - 2.0 * self.alpha
+
+    @property
+    def kc(self) -> float:
+        """Contact stiffness k r^2 (N m)."""
+        return self.k * self.r * self.r
+
+    @property
+    def h0(self) -> float:
+        return self.l * self.a0
+
+    @property
+    def mean_radius(self) -> float:
+        return 0.5 * (self.r_outer + self.r_inner)
+
+    @property
+    def J(self) -> float:
+        """Polar second moment of the shell, pi/2 (R_out^4 - R_in^4), m^4."""
+        return 0.5 * math.pi * (self.r_outer**4 - self.r_inner**4)
+
+    @property
+    def area(self) -> float:
+        """The shell's cross-section pi (R_out^2 - R_in^2), m^2 (for sigma = F / area)."""
+        return math.pi * (self.r_outer**2 - self.r_inner**2)
+
+    @property
+    def bending_ratio(self) -> float:
+        """2 k_b / (k a0^2): the small-tilt buckling strain delta_b(1 - delta_b)."""
+        return 2.0 * self.kb / (self.k * self.a0 * self.a0)
+
+    def with_overrides(self, **kw) -> ModelParams:
+        """Replace constants (SI), recording them as user overrides."""
+        kw = {k: v for k, v in kw.items() if v is not None}
+        src = dict(self.source)
+        src.update({k: "override" for k in kw})
+        return replace(self, source=src, **kw)
+
+
+# --------------------------------------------------------------------------- the mapping
+def _axial_compliance(design: Design) -> float:
+    """Integral of dz / A(z) over one pitch of one column (1/mm): the column's axial
+    compliance per unit Young's modulus. A(z) is the material of one sector (angle 2 pi/n)
+    between the walls at height z: a grid over (angle, radius) minus the pore, whose section
+    at radius rho is the contour seen through the cone (so it scales with rho)."""
+    n, R, p = design.pores, design.r_outer, design.pitch_z
+    psi = np.linspace(-math.pi / n, math.pi / n, 241)[:, None, None]
+    rho = np.linspace(design.r_inner, design.r_outer, 17)[None, :, None]
+    z = np.linspace(-0.5 * p, 0.5 * p, 161)[None, None, :]
+    x = R * np.tan(psi)  # the ray through angle psi meets the tangent plane at x
+    y = (z / rho) * np.hypot(R, x)  # and at height z on radius rho comes from this y
+    inside = np.hypot(x, y) < s_of_u(np.arctan2(y, x), design.a, design.b, design.c)
+    material = (~inside).mean(axis=0) * (2.0 * math.pi / n)  # angle of material (rho, z)
+    area = np.trapezoid(material * rho[0], rho[0, :, 0], axis=0)  # mm^2 at each z
+    return float(np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0, 0]))
+
+
+def _hinge_bending(design: Design) -> float:
+    """Integral over the wall of w_h(rho)^3 (mm^4) divided by the pitch (mm): the hinge
+    ligaments' bending stiffness per unit Young's modulus (I = t w^3 / 12, hinge length ~
+    pitch). w_h scales with the radius for the vertical beams (one apex per ring)."""
+    w_out = hinge_gaps(
+        design.a, design.b, design.c, design.pores, design.r_outer, design.pitch_z, design.r_outer
+    )[0]
+    ro, ri = design.r_outer, design.r_inner
+    integral = (w_out / ro) ** 3 * (ro**4 - ri**4) / 4.0
+    return integral / design.pitch_z
+
+
+def _closing_ratio(design: Design) -> float:
+    """How far the pore can close before its walls touch: the narrowest throat of the contour
+    over its widest lobe, min s / max s."""
+    u = np.linspace(0.0, math.pi / 4.0, 2001)
+    s = s_of_u(u, design.a, design.b, design.c)
+    return float(s.min() / s.max())
+
+
+_PAPER_GEOMETRY: dict = {}
+
+
+def _paper_geometry() -> dict:
+    if not _PAPER_GEOMETRY:
+        d = Design()
+        _PAPER_GEOMETRY.update(
+            compliance=_axial_compliance(d), bending=_hinge_bending(d), closing=_closing_ratio(d)
+        )
+    return _PAPER_GEOMETRY
+
+
+CALIBRATION_TOLERANCE = {
+    "a": 0.05,
+    "b": 0.05,
+    "c": 0.1,
+    "pores": 0.0,
+    "r_outer": 0.1,
+    "r_inner": 0.1,
+    "pitch_z": 0.1,
+}
+
+
+def extrapolation(design: Design) -> list[str]:
+    """How this design departs from the calibration point (the paper's), beyond the stated
+    tolerances: absolute for a and b, relative for lengths, exact for pores. Layers and Y
+    enter the model directly and are not extrapolations."""
+    ref = Design()
+    far = []
+    for key, tol in CALIBRATION_TOLERANCE.items():
+        v, r = getattr(design, key), getattr(ref, key)
+        dev = abs(v - r) if key in ("a", "b") else abs(v / r - 1.0)
+        if dev > tol + 1e-12:
+            far.append(f"{key} = {v:g} (paper {r:g})")
+    return far
+
+
+def params_from_design(design: Design, youngs: float | None = None) -> ModelParams:
+    """The model for a design: n, l, a0 and the radii taken directly; k, k_b, r, alpha mapped.
+
+    - k  = 1331 N/m x (Y / 3.63 MPa) x C_paper / C, with C the column's axial compliance
+      (integral of dz / A(z) over a pitch): thinner beams, smaller k;
+    - kb = 8.4e-4 N m x (Y / 3.63 MPa) x B / B_paper, with B the hinge ligaments' bending
+      measure (integral of w_h^3 over the wall, over the pitch);
+    - r  = c (the paper's 4.7 mm is its pore size: the arms sit where the lobes are);
+    - theta_c = 0.4908 rad x q / q_paper, with q = min s / max s the pore's throat over its
+      lobe (a narrower throat closes sooner); alpha = (pi/2 - theta_c) / 2.
+
+    Exact at the paper's design by construction; elsewhere first-order physics, labelled as
+    an extrapolation by :func:`extrapolation` when far from it.
+    """
+    y = PAPER_Y if youngs is None else youngs
+    _positive("youngs", y, "Pa")
+    paper = _paper_geometry()
+    if design == Design(
+        layers=design.layers,
+        tolerance=design.tolerance,
+        clamps=design.clamps,
+        clamp_height=design.clamp_height,
+    ):
+        ratio_k = ratio_b = ratio_q = 1.0  # the calibration point itself: exact
+    else:
+        ratio_k = paper["compliance"] / _axial_compliance(design)
+        ratio_b = _hinge_bending(design) / paper["bending"]
+        ratio_q = _closing_ratio(design) / paper["closing"]
+    theta_c = (0.5 * math.pi - 2.0 * PAPER_ALPHA) * ratio_q
+    alpha = 0.5 * (0.5 * math.pi - min(theta_c, 0.5 * math.pi - 1e-3))
+    far = extrapolation(design)
+    src = {
+        "k": "mapped: axial compliance of the beams" if ratio_k != 1.0 else "paper",
+        "kb": "mapped: hinge ligament bending" if ratio_b != 1.0 else "paper",
+        "alpha": "mapped: pore throat / lobe" if ratio_q != 1.0 else "paper",
+        "r": "mapped: r = c" if design.c != PAPER_R_MM else "paper",
+        "youngs": "paper" if youngs is None else "override",
+        "extrapolation": far,
+    }
+    return ModelParams(
+        n=design.pores,
+        l=design.layers,
+        a0=design.pitch_z * MM,
+        r_outer=design.r_outer * MM,
+        r_inner=design.r_inner * MM,
+        k=PAPER_K * (y / PAPER_Y) * ratio_k,
+        kb=PAPER_KB * (y / PAPER_Y) * ratio_b,
+        alpha=alpha,
+        r=design.c * MM,
+        youngs=y,
+        source=src,
+    )
