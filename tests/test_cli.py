@@ -103,3 +103,74 @@ def test_unwritable_out_exits_1(tmp_path):
 def test_help_and_version():
     assert run("--help").exit_code == 0
     assert "metagen" in run("--version").output
+
+
+def test_predict_json_has_the_stable_keys():
+    res = run("predict", "--json")
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.output)
+    for key in (
+        "delta_b",
+        "delta_c",
+        "delta_b_formula",
+        "delta_c_formula",
+        "twist_coefficient",
+        "twist_coefficient_formula",
+        "moduli",
+        "regimes",
+    ):
+        assert key in out
+    assert {"delta", "G_n_over_Y", "G_s_over_Y"} <= set(out["moduli"][0])
+    assert all(r["G_n_sign"] in "-0+" and r["from"] <= r["to"] for r in out["regimes"])
+    assert out["model"]["extrapolation"] is False and out["solver"]["converged"]
+    assert len(out["moduli"]) == 51 and out["moduli"][-1]["delta"] == pytest.approx(0.25)
+
+
+def test_predict_delta_list_range_and_overrides():
+    res = run("predict", "--json", "--delta", "0.05,0.13")
+    assert [m["delta"] for m in json.loads(res.output)["moduli"]] == [0.05, 0.13]
+    res = run("predict", "--json", "--delta", "0:0.02:0.01", "--kb", 4.2e-4, "--youngs", 3.0)
+    out = json.loads(res.output)
+    assert [m["delta"] for m in out["moduli"]] == [0.0, 0.01, 0.02]
+    assert out["model"]["constants"]["kb_N_m"] == 4.2e-4
+    assert out["model"]["source"]["kb"] == "override"
+    assert out["delta_b"] < 0.0127  # softer hinges buckle sooner
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["--k", -5], "--k"),
+        (["--alpha", 0.9], "--alpha"),
+        (["--delta", "1.2"], "delta"),
+        (["--delta", "0:0.2:-1"], "--delta"),
+        (["--delta", "abc"], "--delta"),
+        (["--method", "magic"], "--method"),
+        (["--c", 7.0], "c"),
+    ],
+)
+def test_predict_bad_input_exits_2(args, needle):
+    res = run("predict", *args)
+    assert res.exit_code == 2, res.output
+    assert needle in res.output and "Traceback" not in res.output
+
+
+def test_build_report_carries_the_prediction(tmp_path):
+    res = run("build", "--no-png", "--format", "stl", "--tolerance", 0.1, "--out", tmp_path)
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "part.json").read_text())
+    assert rep["prediction"]["delta_b"] == pytest.approx(0.0127, abs=3e-4)
+    assert "delta_c" in res.output and "G_n" in res.output
+
+
+def test_virtual_harness_writes_every_experiment(tmp_path):
+    res = run("test", "--out", tmp_path, "--delta", "0:0.2:0.02")
+    assert res.exit_code == 0, res.output
+    names = sorted(p.name for p in (tmp_path / "part").iterdir())
+    assert names == sorted(
+        f"{e}.{x}"
+        for e in ("compression", "fixed_gap", "fixed_load", "large_torsion")
+        for x in ("csv", "png")
+    )
+    head = (tmp_path / "part" / "fixed_gap.csv").read_text().splitlines()[0]
+    assert "G_n_over_Y" in head and "converged" in head and "residual_N_m" in head

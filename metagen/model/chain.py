@@ -142,19 +142,21 @@ def global_minimum(p: ModelParams, loading: Loading, delta_guess, *, tol=1e-13) 
     st = newton(
         p, big, np.concatenate(theta_list), np.concatenate(e_list), np.concatenate(P_list), tol=tol
     )
-    E = np.where(st.stable, st.energy, np.inf).reshape(K, B)
-    # a loaded problem's potential includes the load's work
-    if not loading.hold_height or not loading.hold_travel:
+    potential = st.energy.copy()
+    if not loading.hold_height or not loading.hold_travel:  # a load's work counts too
         from .equilibrium import lengths
 
         H, X = lengths(p, st.theta, st.e)
-        extra = np.zeros_like(H)
         if not loading.hold_height:
-            extra += st.P * H
+            potential += st.P * H
         if not loading.hold_travel:
-            extra -= st.S * X
-        E = np.where(st.stable, st.energy + extra, np.inf).reshape(K, B)
-    best = np.argmin(E, axis=0)
-    # equal energies (mirror images): prefer the first, deterministic
+            potential -= st.S * X
+    stable = np.where(st.stable, potential, np.inf).reshape(K, B)
+    conv = np.where(st.converged, potential, np.inf).reshape(K, B)
+    # the lowest stable seed; where none is stable, the lowest converged one (the caller
+    # releases it: see metagen.model.solve); mirror-image ties keep the first pattern
+    best = np.where(
+        np.isfinite(stable.min(axis=0)), np.argmin(stable, axis=0), np.argmin(conv, axis=0)
+    )
     idx = best * B + np.arange(B)
     return st.take(idx)

@@ -167,6 +167,7 @@ def _paper_geometry() -> dict:
     return _PAPER_GEOMETRY
 
 
+MAPPED_RATIO_LIMIT = 1.5  # a mapped constant beyond 1.5x (or 1/1.5x) the paper's: extrapolated
 CALIBRATION_TOLERANCE = {
     "a": 0.05,
     "b": 0.05,
@@ -223,6 +224,9 @@ def params_from_design(design: Design, youngs: float | None = None) -> ModelPara
     theta_c = (0.5 * math.pi - 2.0 * PAPER_ALPHA) * ratio_q
     alpha = 0.5 * (0.5 * math.pi - min(theta_c, 0.5 * math.pi - 1e-3))
     far = extrapolation(design)
+    for name, ratio in (("k", ratio_k), ("kb", ratio_b), ("theta_c", ratio_q)):
+        if not (1.0 / MAPPED_RATIO_LIMIT <= ratio <= MAPPED_RATIO_LIMIT):
+            far.append(f"{name} mapped to {ratio:.3g} x the paper's")
     src = {
         "k": "mapped: axial compliance of the beams" if ratio_k != 1.0 else "paper",
         "kb": "mapped: hinge ligament bending" if ratio_b != 1.0 else "paper",

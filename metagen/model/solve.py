@@ -54,10 +54,10 @@ def _scipy_one(p, ld1: Loading, theta0, method: str):
             theta0,
             method="Nelder-Mead",
             options={
-                "xatol": 1e-12,
-                "fatol": 1e-18,
-                "maxiter": 40000,
-                "maxfev": 80000,
+                "xatol": 1e-8,  # tilts to 1e-8 rad; finer is below what f resolves
+                "fatol": 1e-17,  # J: a few ulps of the column's energy
+                "maxiter": 20000,
+                "maxfev": 20000,
                 "initial_simplex": simplex,
                 "adaptive": True,
             },
@@ -109,7 +109,9 @@ def solve(
         )
     if method == "chain":
         if start is None:
-            return global_minimum(p, loading, delta_guess)
+            st = global_minimum(p, loading, delta_guess)
+            bad = ~st.stable
+            return _release(p, loading, st, st, np.flatnonzero(bad)) if bad.any() else st
         st = newton(p, loading, start.theta, start.e, start.P, start.S)
         bad = ~st.stable
         if bad.any():
