@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
@@ -264,42 +265,39 @@ def build(
         )
         if name is None:
             name = load_template(template)[1].get("name", "part") if template else "part"
-        if not NAME_RE.match(name) or ".." in name:
-            raise ParameterError(
-                "--name",
-                name,
-                "a plain file name: letters, digits, '.', '_' "
-                "or '-', not starting with '.', no path separators or '..'",
-            )
+        _check_name(name)
         profile = load_printer(printer)
         result = api_build(design, profile, force=force)
         out_dir = ensure_dir(out)
         timings = {"geometry": result.timings_s["geometry"]}
-        t0 = time.perf_counter()
         blobs = {}
-        if format in (Format.stl, Format.both):
-            blobs[out_dir / f"{name}.stl"] = stl_bytes(result.vertices, result.faces)
-        if format in (Format.threemf, Format.both):
-            blobs[out_dir / f"{name}.3mf"] = threemf_bytes(result.vertices, result.faces)
-        timings["export"] = time.perf_counter() - t0
-        if not no_png:
-            from .io.render import render_png
+        # the picture is numpy and zlib work that releases the GIL: draw it on the second
+        # core while this one exports the mesh and runs the model
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            png = None
+            if not no_png:
+                from .io.render import render_png
 
+                title = (
+                    f"{name}: {design.layers} layers, a = {design.a:g}, b = {design.b:g}, "
+                    f"c = {design.c:.3g} mm"
+                )
+                png = pool.submit(_timed, render_png, result.vertices, result.faces, title=title)
             t0 = time.perf_counter()
-            blobs[out_dir / f"{name}.png"] = render_png(
-                result.vertices,
-                result.faces,
-                title=f"{name}: {design.layers} layers, a = {design.a:g}, b = {design.b:g}, "
-                f"c = {design.c:.3g} mm",
-            )
-            timings["png"] = time.perf_counter() - t0
-        timings["checks"] = result.timings_s["checks"]
-        t0 = time.perf_counter()
-        from .model import params_from_design
-        from .model import predict as model_predict
+            if format in (Format.stl, Format.both):
+                blobs[out_dir / f"{name}.stl"] = stl_bytes(result.vertices, result.faces)
+            if format in (Format.threemf, Format.both):
+                blobs[out_dir / f"{name}.3mf"] = threemf_bytes(result.vertices, result.faces)
+            timings["export"] = time.perf_counter() - t0
+            timings["checks"] = result.timings_s["checks"]
+            t0 = time.perf_counter()
+            from .model import params_from_design
+            from .model import predict as model_predict
 
-        prediction = model_predict(params_from_design(design)).to_dict()
-        timings["prediction"] = time.perf_counter() - t0
+            prediction = model_predict(params_from_design(design)).to_dict()
+            timings["prediction"] = time.perf_counter() - t0
+            if png is not None:
+                blobs[out_dir / f"{name}.png"], timings["png"] = png.result()
         json_path = out_dir / f"{name}.json"
         files = [str(p) for p in [*blobs, json_path]]
         timings["total"] = time.perf_counter() - t_start
@@ -570,6 +568,12 @@ def bench(
         typer.echo(json_bytes(result).decode())
     else:
         typer.echo(B.format_geometry(result["geometry"]))
+
+
+def _timed(fn, *args, **kw):
+    t0 = time.perf_counter()
+    out = fn(*args, **kw)
+    return out, time.perf_counter() - t0
 
 
 def main():

@@ -58,6 +58,23 @@ def _rasterize(tri: np.ndarray, values: np.ndarray, width: int, height: int, spa
     return img.reshape(height, width, -1), depth.reshape(height, width)
 
 
+def _fill_pinholes(img, depth):
+    """Pixels the splats missed but whose four neighbours were all hit take their mean."""
+    hit = np.isfinite(depth)
+    pad = np.pad(hit, 1)
+    around = pad[:-2, 1:-1] & pad[2:, 1:-1] & pad[1:-1, :-2] & pad[1:-1, 2:]
+    hole = ~hit & around
+    if hole.any():
+        pi = np.pad(img, ((1, 1), (1, 1), (0, 0)))
+        pd = np.pad(np.nan_to_num(depth, nan=0.0), 1)
+        mean = 0.25 * (pi[:-2, 1:-1] + pi[2:, 1:-1] + pi[1:-1, :-2] + pi[1:-1, 2:])
+        dmean = 0.25 * (pd[:-2, 1:-1] + pd[2:, 1:-1] + pd[1:-1, :-2] + pd[1:-1, 2:])
+        img[hole] = mean[hole]
+        depth = depth.copy()
+        depth[hole] = dmean[hole]
+    return img, depth
+
+
 OUTER, WALL, BORE = (0.55, 0.72, 0.90), (0.93, 0.62, 0.30), (0.30, 0.38, 0.52)
 
 
@@ -106,6 +123,7 @@ def render_png(
     shade = 0.30 + 0.70 * lam
     rgb = np.clip(shade[:, None] * colors + 0.18 * lam[:, None] ** 12, 0.0, 1.0)
     img, depth = _rasterize(tri, rgb, width, height_px)
+    img, depth = _fill_pinholes(img, depth)
     # depth cue: what lies deeper (pore walls, the bore behind them) is darker
     hit = np.isfinite(depth)
     near, far = np.nanmax(depth), np.nanmin(depth)
