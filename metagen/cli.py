@@ -534,6 +534,7 @@ def _check_name(name: str) -> None:
 
 class BenchWhat(StrEnum):
     geometry = "geometry"
+    model = "model"
     all = "all"
 
 
@@ -553,21 +554,33 @@ def bench(
         from .io.atomic import ensure_dir, write_all
         from .io.report import csv_bytes, json_bytes
 
-        result = {"geometry": B.run_geometry(repeats=repeats, quick=quick)}
+        from .io import plots
+
         folder = ensure_dir(out)
-        g = result["geometry"]
-        write_all(
-            {
-                folder / "geometry_strategies.csv": csv_bytes(g["strategies"]),
-                folder / "geometry_scaling.csv": csv_bytes(g["scaling"]),
-            }
-        )
+        result, blobs = {}, {}
+        if what in (BenchWhat.geometry, BenchWhat.all):
+            g = result["geometry"] = B.run_geometry(repeats=repeats, quick=quick)
+            blobs[folder / "geometry_strategies.csv"] = csv_bytes(g["strategies"])
+            blobs[folder / "geometry_scaling.csv"] = csv_bytes(g["scaling"])
+            blobs[folder / "geometry_tolerance.csv"] = csv_bytes(g["points"])
+            blobs[folder / "geometry_tradeoff.png"] = plots.geometry_tradeoff_png(
+                g["points"], g["printer_resolution_mm"], g["default_tolerance_mm"])
+        if what in (BenchWhat.model, BenchWhat.all):
+            m = result["model"] = B.run_model(quick=quick)
+            blobs[folder / "model_methods.csv"] = csv_bytes(m["methods"])
+            blobs[folder / "model_formulas.csv"] = csv_bytes(m["formulas"])
+            blobs[folder / "model_pareto.png"] = plots.model_pareto_png(m)
+        write_all(blobs)
     except MetagenError as exc:
         _fail(exc)
     if json_out:
-        typer.echo(json_bytes(result).decode())
+        typer.echo(json_bytes(result).decode(), nl=False)
     else:
-        typer.echo(B.format_geometry(result["geometry"]))
+        if "geometry" in result:
+            typer.echo(B.format_geometry(result["geometry"]))
+        if "model" in result:
+            typer.echo(B.format_model(result["model"]))
+        typer.echo(f"tables and charts in {out}")
 
 
 def _timed(fn, *args, **kw):

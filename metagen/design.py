@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field, fields
 from functools import cached_property
 
 from .errors import ParameterError
-from .shape import Ligaments, bracket_min, hinge_gaps, ligaments_at
+from .shape import Ligaments, bracket_min, hinge_gaps, ligaments_at, void_volume
 
 MAX_LAYERS = 500  # bounded memory: ~10^7 triangles at the tolerance floor
 MAX_PORES = 64
@@ -211,6 +211,14 @@ class Design:
         """1 for the tube plus one per through-hole: pores * (layers + 2) with clamps."""
         return 1 + self.pores * (self.layers + (2 if self.clamps else 0))
 
+    @property
+    def volume_exact(self) -> float:
+        """The exact solid's volume (mm^3): the tube minus pores * (layers + 1) voids (the
+        two half rows make one more), each integrated from the contour."""
+        tube = math.pi * (self.r_outer**2 - self.r_inner**2) * self.total_height
+        void = void_volume(self.a, self.b, self.c, self.r_outer, self.r_inner)
+        return tube - self.pores * (self.layers + 1) * void
+
     @cached_property
     def ligaments_outer(self) -> Ligaments:
         return self._ligaments(self.r_outer)
@@ -239,6 +247,7 @@ class Design:
             "mean_radius": self.mean_radius,
             "polar_moment_mm4": self.polar_moment,
             "expected_genus": self.expected_genus,
+            "volume_exact_mm3": self.volume_exact,
             "ligaments_outer": asdict(self.ligaments_outer),
             "ligaments_inner": asdict(self.ligaments_inner),
             "thinnest_ligament": self.thinnest_ligament,

@@ -199,3 +199,23 @@ def ligaments_at(
     circ_mid = rho * (dphi - 2.0 * math.atan2(c, r_outer))
     axial_mid = pitch_z - 2.0 * c * rho / r_outer
     return Ligaments(rho, circ_mid, circ, axial_mid, axial, diag)
+
+
+def void_volume(a, b, c, r_outer: float, r_inner: float) -> float:
+    """Volume (mm^3) of one full pore's void between the walls, integrated from the contour.
+
+    A point of the void is lam (R n + x t) + (z_j + lam y) z for (x, y) inside the contour and
+    lam along the ray; the Jacobian is R lam^2, so the void between the two cylinders is the
+    integral over the contour of R (r_o^3 - r_i^3) / (3 (R^2 + x^2)^(3/2)), R = r_o.
+    Gauss-Legendre in polar coordinates about the pore's centre (converged to ~1e-12).
+    """
+    R = r_outer
+    gu, wu = np.polynomial.legendre.leggauss(400)
+    gr, wr = np.polynomial.legendre.leggauss(60)
+    u = math.pi * (gu + 1.0)
+    s = s_of_u(u, a, b, c)
+    rho = 0.5 * (gr[None, :] + 1.0) * s[:, None]
+    x = rho * np.cos(u)[:, None]
+    f = R * (r_outer**3 - r_inner**3) / (3.0 * (R * R + x * x) ** 1.5) * rho
+    inner = (f * wr[None, :]).sum(axis=1) * 0.5 * s
+    return float((inner * wu).sum() * math.pi)

@@ -163,3 +163,59 @@ def large_torsion_png(data: dict) -> bytes:
     )
     b2.set_ylabel(r"$G_s / Y$ (orange)")
     return _png(fig)
+
+
+def geometry_tradeoff_png(points: list[dict], resolution_mm: float, default_tol: float) -> bytes:
+    """Build time against accuracy (log-log), one curve per strategy and part size."""
+    fig, ax = _fig(1, 2, w=5.6, h=4.2)
+    marks = {"symmetric": "o-", "batch": "s--", "naive": "^:"}
+    for metric, a, label in (("max_deviation_mm", ax[0, 0], "largest deviation from the exact "
+                              "surface (mm)"),
+                             ("ligament_error_mm", ax[0, 1], "thinnest-ligament error (mm)")):
+        keys = sorted({(r["strategy"], r["layers"]) for r in points if r.get("ok")})
+        for strat, layers in keys:
+            rows = [r for r in points if r.get("ok") and r["strategy"] == strat
+                    and r["layers"] == layers]
+            rows.sort(key=lambda r: r["tolerance_mm"])
+            x = [max(r[metric], 1e-6) for r in rows]
+            y = [r["seconds"] * 1e3 for r in rows]
+            a.plot(x, y, marks.get(strat, "o-"), ms=4, label=f"{strat}, {layers} layers")
+            for r, xx, yy in zip(rows, x, y, strict=True):
+                if r["tolerance_mm"] == default_tol and strat == "symmetric":
+                    a.plot(xx, yy, "r*", ms=14, zorder=5)
+        a.axvline(resolution_mm, color="k", lw=1, ls="--")
+        a.text(resolution_mm, a.get_ylim()[1] if False else 0.95, " print resolution 0.1 mm",
+               transform=a.get_xaxis_transform(), fontsize=7, va="top")
+        a.set(xscale="log", yscale="log", xlabel=label, ylabel="build time (ms, median)")
+        a.grid(True, which="both", alpha=0.3)
+    ax[0, 0].set_title(f"geometry: time against error (red star: default {default_tol:g} mm)")
+    ax[0, 1].set_title("the thinnest ligament as the mesh has it")
+    ax[0, 0].legend(fontsize=7)
+    return _png(fig)
+
+
+def model_pareto_png(res: dict) -> bytes:
+    """Seconds per solve against force error, per method, with the formulas' tier."""
+    fig, ax = _fig(1, 2, w=5.6, h=4.2)
+    a = ax[0, 0]
+    for r in res["methods"]:
+        x = max(r["max_force_rel_error"], 1e-16)
+        a.plot(x, r["seconds_per_solve"], "o", ms=7)
+        a.annotate(f"{r['name']} ({r['success_rate']:.0%})", (x, r["seconds_per_solve"]),
+                   fontsize=7, xytext=(4, 4), textcoords="offset points")
+    a.axvline(1e-6, color="k", ls="--", lw=1)
+    a.text(1e-6, 0.02, " 1e-6 goal", transform=a.get_xaxis_transform(), fontsize=7)
+    a.set(xscale="log", yscale="log", xlabel="largest force error over the sweep (relative)",
+          ylabel="seconds per solve", title="fixed-gap G_n/G_s sweep: every method "
+                                            "(success rate)")
+    a.grid(True, which="both", alpha=0.3)
+    b = ax[0, 1]
+    for f in res["formulas"]:
+        x = max(f["abs_error"], 1e-16)
+        b.plot(x, f["seconds"], "s", ms=7)
+        b.annotate(f["name"], (x, f["seconds"]), fontsize=7, xytext=(4, 4),
+                   textcoords="offset points")
+    b.set(xscale="log", yscale="log", xlabel="absolute error against the model's exact value "
+          "(1e-16 = exact)", ylabel="seconds per evaluation", title="the analytic tier")
+    b.grid(True, which="both", alpha=0.3)
+    return _png(fig)

@@ -69,7 +69,7 @@ def tilt_at(p: ModelParams, delta) -> np.ndarray:
     lo = np.zeros(todo.sum())
     hi = np.full(todo.sum(), 0.5 * math.pi - 1e-9)
     target = d[todo]
-    for _ in range(80):
+    for _ in range(56):  # the bracket [0, pi/2] to double precision
         mid = 0.5 * (lo + hi)
         dm = branch(p, mid)[0]
         up = np.isnan(dm) | (dm > target)
@@ -122,12 +122,9 @@ def global_minimum(p: ModelParams, loading: Loading, delta_guess, *, tol=1e-13) 
     """
     B, l = loading.size, p.l
     pats = seed_patterns(l)
-    theta_list, e_list, P_list = [], [], []
-    for pat in pats:
-        th, e, P = uniform_state(p, delta_guess, np.tile(pat, (B, 1)))
-        theta_list.append(th)
-        e_list.append(e)
-        P_list.append(P)
+    mag, e, P = uniform_state(p, delta_guess, np.ones((B, l)))
+    theta_list = [mag * pat for pat in pats]
+    e_list, P_list = [e] * len(pats), [P] * len(pats)
     d = np.atleast_1d(np.asarray(delta_guess, float))
     theta_list.append(np.zeros((B, l)))
     e_list.append(np.repeat(-d[:, None], l, axis=1))

@@ -257,6 +257,29 @@ def _sub(ld: Loading, idx) -> Loading:
 
 
 # ------------------------------------------------------ constraints eliminated (for scipy)
+def _reduced_gap(p: ModelParams, H: float, X: float, theta, c, s):
+    """:func:`reduced_energy` with both lengths held, in scalars: the descent's inner loop.
+    None where the tilts are (nearly) parallel, which the general path handles."""
+    over = np.abs(theta) - p.theta_c
+    on = over > 0.0
+    g00, g01, g11 = float(c @ c), float(c @ s), float(s @ s)
+    det = g00 * g11 - g01 * g01
+    if not abs(det) > 1e-12 * (g00 * g11 + 1e-300):
+        return None
+    c0, c1 = H / p.a0 - float(c.sum()), X / p.a0 - float(s.sum())
+    w0, w1 = (g11 * c0 - g01 * c1) / det, (g00 * c1 - g01 * c0) / det
+    ka2 = p.k * p.a0 * p.a0
+    E = p.kb * float(theta @ theta) + p.kc * float((over * over)[on].sum()) \
+        + 0.5 * ka2 * (c0 * w0 + c1 * w1)
+    d1 = np.where(on, 2.0 * over * np.sign(theta), 0.0)
+    s2, c2 = 2.0 * s * c, c * c - s * s
+    grad = (2.0 * p.kb * theta + p.kc * d1 + ka2 * (w0 * s - w1 * c)
+            - 0.5 * ka2 * (-s2 * w0 * w0 + 2.0 * c2 * w0 * w1 + s2 * w1 * w1))
+    lam0, lam1 = p.k * p.a0 * w0, p.k * p.a0 * w1
+    return E, grad, w0 * c + w1 * s, -lam0, lam1
+
+
+
 def reduced_energy(p: ModelParams, ld: Loading, theta, want_grad=True):
     """Energy of the tilts alone for a held gap, strains eliminated exactly.
 
@@ -267,6 +290,10 @@ def reduced_energy(p: ModelParams, ld: Loading, theta, want_grad=True):
     One problem (ld of size 1); returns (E, dE/dtheta, e, P, S).
     """
     c, s = np.cos(theta), np.sin(theta)
+    if ld.hold_height and ld.hold_travel:
+        out = _reduced_gap(p, ld.height[0], ld.travel[0], theta, c, s)
+        if out is not None:
+            return out if want_grad else (out[0], None, *out[2:])
     phi, d1, _ = contact(theta, p.theta_c)
     rows, short = [], []
     if ld.hold_height:
@@ -278,7 +305,15 @@ def reduced_energy(p: ModelParams, ld: Loading, theta, want_grad=True):
     M = np.array(rows)
     G = M @ M.T
     cv = np.array(short)
-    w = np.linalg.lstsq(G, cv, rcond=None)[0]
+    if len(rows) == 2:  # the 2 x 2 solve by hand: this runs in every descent step
+        det = G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0]
+        if abs(det) > 1e-12 * (G[0, 0] * G[1, 1] + 1e-300):
+            w = np.array([G[1, 1] * cv[0] - G[0, 1] * cv[1],
+                          G[0, 0] * cv[1] - G[1, 0] * cv[0]]) / det
+        else:  # parallel beams: the least-norm answer
+            w = np.linalg.lstsq(G, cv, rcond=None)[0]
+    else:
+        w = cv / G[0, 0]
     ka2 = p.k * p.a0**2
     E = p.kb * (theta**2).sum() + p.kc * phi.sum() + 0.5 * ka2 * cv @ w
     e = M.T @ w

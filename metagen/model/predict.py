@@ -203,3 +203,52 @@ def predict(p: ModelParams, deltas=None, *, method: str = "chain", progress=None
         snaps=int(path.snapped.sum()),
         stiffness=_stiffness(p, db, dc),
     )
+
+
+# ----------------------------------------------------------------- the analytic tier
+def _branch_delta(k, kb, kc, a0, theta_c, theta):
+    """The buckled branch's compression at tilt theta, for arrays of constants (closed form,
+    see :func:`metagen.model.chain.branch`)."""
+    th = np.asarray(theta, dtype=float)
+    d1 = np.where(th >= theta_c, 2.0 * (th - theta_c), 0.0)
+    Q = (2.0 * kb * th + kc * d1) / np.sin(th)
+    c = np.cos(th)
+    disc = a0 * a0 - 4.0 * c * Q / k
+    P = np.where(disc >= 0, (a0 - np.sqrt(np.maximum(disc, 0.0))) * k / (2.0 * c), np.nan)
+    return 1.0 - (1.0 - P * c / (k * a0)) * c
+
+
+def screen(params: list[ModelParams], phi_max: float = PHI_FIT_MAX) -> list[dict]:
+    """delta_b, delta_c and the G_n sign windows of many designs at once, from closed forms.
+
+    The cheapest tier that answers "where is G_n negative, zero, positive": under a fixed-gap
+    torsion up to phi_max the beams tilting with the shear gain about gamma_max = phi_max R / h0
+    of tilt and those tilting against it lose as much, so G_n turns positive once the former
+    reach contact, delta(theta_c - gamma_max) on the buckled branch, and falls back to ~0 once
+    the latter stay in contact too, delta(theta_c + gamma_max). Before delta_b G_n is
+    negative (exact limit). Checked against the full sweep in the tests and the benchmark.
+    """
+    if not params:
+        return []
+    arr = lambda f: np.array([f(p) for p in params], dtype=float)  # noqa: E731
+    k, kb, kc, a0 = arr(lambda p: p.k), arr(lambda p: p.kb), arr(lambda p: p.kc), arr(lambda p: p.a0)
+    tc, h0, R = arr(lambda p: p.theta_c), arr(lambda p: p.h0), arr(lambda p: p.mean_radius)
+    q = 2.0 * kb / (k * a0 * a0)
+    with np.errstate(invalid="ignore"):
+        db = np.where(q < 0.25, 0.5 * (1.0 - np.sqrt(np.maximum(1.0 - 4.0 * q, 0.0))), np.nan)
+        dc = _branch_delta(k, kb, kc, a0, tc, tc)
+        g = phi_max * R / h0
+        d_plus = _branch_delta(k, kb, kc, a0, tc, np.maximum(tc - g, 1e-9))
+        d_end = _branch_delta(k, kb, kc, a0, tc, np.minimum(tc + g, 0.5 * math.pi - 1e-9))
+    out = []
+    for i in range(len(params)):
+        lo = max(float(d_plus[i]), float(db[i]))
+        out.append({
+            "delta_b": float(db[i]), "delta_c": float(dc[i]),
+            "regimes": [{"from": 0.0, "to": float(db[i]), "G_n_sign": "-"},
+                        {"from": float(db[i]), "to": lo, "G_n_sign": "0"},
+                        {"from": lo, "to": float(d_end[i]), "G_n_sign": "+"},
+                        {"from": float(d_end[i]), "to": None, "G_n_sign": "0"}],
+            "tier": "analytic (closed-form branch, phi_max = %g rad)" % phi_max,
+        })
+    return out

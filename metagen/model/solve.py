@@ -143,7 +143,10 @@ def _release(p, ld: Loading, st: State, start: State, idx) -> State:
         best = None
         if ld.hold_height and ld.hold_travel:
             kicks = list(_kicks(p, ld1, base, st, i))
-            for group in (kicks[:2], kicks[2:]):  # the unstable mode first, then each beam
+            # the unstable mode first, the side it falls to first (third order decides at a
+            # symmetric saddle); then each beam
+            mode = sorted(kicks[:2], key=lambda t: reduced_energy(p, ld1, t, want_grad=False)[0])
+            for group in (mode[:1], mode[1:], kicks[2:]):
                 for trial in group:
                     cand = _descend(p, ld1, trial)
                     if cand.stable[0] and (best is None or cand.energy[0] < best.energy[0]):
@@ -182,7 +185,8 @@ def _kicks(p, ld1, base, st, i):
 
 def _descend(p, ld1: Loading, theta0) -> State:
     """Energy descent at the held gap (BFGS on the eliminated energy), polished by Newton."""
-    x = _bfgs(lambda t: reduced_energy(p, ld1, t)[:2], np.asarray(theta0, float))
+    x = _bfgs(lambda t: reduced_energy(p, ld1, t)[:2], np.asarray(theta0, float),
+              gtol=1e-9 * p.k * p.a0**2)  # Newton's basin; Newton makes it exact
     _, _, e, P, S = reduced_energy(p, ld1, x)
     return newton(p, ld1, x[None], e[None], np.atleast_1d(P), np.atleast_1d(S))
 
