@@ -99,8 +99,9 @@ TOLERANCES = (0.2, 0.1, 0.05, 0.025, 0.01, 0.005, 0.002)
 PRINTER_RESOLUTION_MM = 0.1
 
 
-def tolerance_sweep(design: Design, tolerances=TOLERANCES, strategies=None,
-                    repeats: int = 3) -> list[dict]:
+def tolerance_sweep(
+    design: Design, tolerances=TOLERANCES, strategies=None, repeats: int = 3
+) -> list[dict]:
     """Build time against accuracy over the chord tolerance, one row per (strategy, tol).
 
     Accuracy, all against the exact part: the volume against the contour integral, the
@@ -130,13 +131,22 @@ def tolerance_sweep(design: Design, tolerances=TOLERANCES, strategies=None,
             f = np.asarray(mesh.tri_verts, dtype=np.int64)
             dev = max_deviation(v, f, d)
             hinge = hinge_ligaments(v, f, d)
-            lig_err = max(abs(hinge["outer"] - d.ligaments_outer.circumferential_hinge),
-                          abs(hinge["inner"] - d.ligaments_inner.circumferential_hinge))
-            rows.append({**row, "seconds": sec, "triangles": solid.num_tri(),
-                         "stl_bytes": 84 + 50 * solid.num_tri(),
-                         "volume_rel_error": abs(solid.volume() - exact_v) / exact_v,
-                         "max_deviation_mm": dev["max"], "ligament_error_mm": lig_err,
-                         "ok": True})
+            lig_err = max(
+                abs(hinge["outer"] - d.ligaments_outer.circumferential_hinge),
+                abs(hinge["inner"] - d.ligaments_inner.circumferential_hinge),
+            )
+            rows.append(
+                {
+                    **row,
+                    "seconds": sec,
+                    "triangles": solid.num_tri(),
+                    "stl_bytes": 84 + 50 * solid.num_tri(),
+                    "volume_rel_error": abs(solid.volume() - exact_v) / exact_v,
+                    "max_deviation_mm": dev["max"],
+                    "ligament_error_mm": lig_err,
+                    "ok": True,
+                }
+            )
     return rows
 
 
@@ -154,10 +164,15 @@ def run_geometry(repeats: int = 7, quick: bool = False) -> dict:
         "scaling": geometry_scaling(design, (4, 16) if quick else (4, 16, 64)),
         "end_to_end": end_to_end(repeats=1 if quick else 3),
         "points": [
-            *tolerance_sweep(design, TOLERANCES[:4] if quick else TOLERANCES,
-                             repeats=1 if quick else 3),
-            *tolerance_sweep(replace(design, layers=16), TOLERANCES[:3] if quick else TOLERANCES,
-                             strategies=("symmetric", "batch"), repeats=1 if quick else 3),
+            *tolerance_sweep(
+                design, TOLERANCES[:4] if quick else TOLERANCES, repeats=1 if quick else 3
+            ),
+            *tolerance_sweep(
+                replace(design, layers=16),
+                TOLERANCES[:3] if quick else TOLERANCES,
+                strategies=("symmetric", "batch"),
+                repeats=1 if quick else 3,
+            ),
         ],
         "printer_resolution_mm": PRINTER_RESOLUTION_MM,
         "default_tolerance_mm": design.tolerance,
@@ -203,6 +218,7 @@ def _penalty_nm(p, ld, start, mu: float = 1e6):
     ok = np.zeros(B, bool)
     ref = p.k * p.a0**2
     for i in range(B):
+
         def f(z, i=i):
             th, e = z[:l][None], z[l:][None]
             H, X = lengths(p, th, e)
@@ -210,16 +226,26 @@ def _penalty_nm(p, ld, start, mu: float = 1e6):
             return energy(p, th, e)[0] / ref + mu * (c @ c)
 
         z0 = np.concatenate([start.theta[i], start.e[i]])
-        res = minimize(f, z0, method="Nelder-Mead",
-                       options={"xatol": 1e-10, "fatol": 1e-16, "maxiter": 20000,
-                                "maxfev": 20000, "adaptive": True})
+        res = minimize(
+            f,
+            z0,
+            method="Nelder-Mead",
+            options={
+                "xatol": 1e-10,
+                "fatol": 1e-16,
+                "maxiter": 20000,
+                "maxfev": 20000,
+                "adaptive": True,
+            },
+        )
         out_t[i], out_e[i], ok[i] = res.x[:l], res.x[l:], bool(res.success)
     # its forces: the penalty's multipliers, -2 mu c (scaled back to N)
     H, X = lengths(p, out_t, out_e)
     P = 2 * mu * ref / p.a0 * (H - ld.height) / p.a0
     S = -2 * mu * ref / p.a0 * (X - ld.travel) / p.a0
-    return State(out_t, out_e, P, S, energy(p, out_t, out_e), np.full(B, np.nan), ok,
-                 np.full(B, np.nan), 0)
+    return State(
+        out_t, out_e, P, S, energy(p, out_t, out_e), np.full(B, np.nan), ok, np.full(B, np.nan), 0
+    )
 
 
 def _follow(p, method, d, gammas, start):
@@ -233,8 +259,11 @@ def _follow(p, method, d, gammas, start):
     t0 = time.perf_counter()
     for g in gammas[1:]:
         ld = Loading.gap(p, d, g)
-        st = _penalty_nm(p, ld, st) if method == "nelder-mead-penalty" else \
-            solve(p, ld, method=method, start=st)
+        st = (
+            _penalty_nm(p, ld, st)
+            if method == "nelder-mead-penalty"
+            else solve(p, ld, method=method, start=st)
+        )
         F.append(p.n * st.P)
         Fs.append(p.n * st.S)
         conv.append(st.converged)
@@ -251,10 +280,9 @@ def model_methods(quick: bool = False) -> dict:
     from .model import ModelParams
     from .model import experiments as X
     from .model.equilibrium import Loading
+    from .model.predict import DEFAULT_DELTAS
     from .model.reference import refine
     from .model.solve import solve
-
-    from .model.predict import DEFAULT_DELTAS
 
     p = ModelParams()
     # the sweep predict runs (51 pre-compressions x 20 steps); the penalty variant, at
@@ -267,17 +295,22 @@ def model_methods(quick: bool = False) -> dict:
     ref_F, ref_Fs, _, ref_sec, _ = _follow(p, "chain", d, gammas, start)
     checks = []
     for i in range(0, len(d), max(1, len(d) // 10)):
-        st = solve(p, Loading.gap(p, d[i:i + 1], gammas[-1:]))
+        st = solve(p, Loading.gap(p, d[i : i + 1], gammas[-1:]))
         th, e, P, S, E, res = refine(p, d[i], gammas[-1], st.theta[0], st.e[0], st.P[0], st.S[0])
-        checks.append(max(abs(float(P) - st.P[0]) / max(abs(float(P)), 1e-12),
-                          abs(float(S) - st.S[0]) / max(abs(float(P)), 1e-12)))
+        checks.append(
+            max(
+                abs(float(P) - st.P[0]) / max(abs(float(P)), 1e-12),
+                abs(float(S) - st.S[0]) / max(abs(float(P)), 1e-12),
+            )
+        )
     gn_ref, gs_ref = X.fit_moduli(p, d, phi, ref_F - ref_F[0], ref_Fs)
     fscale = np.abs(ref_F).max()
     rows = []
     for m in MODEL_METHODS:
         if m == "nelder-mead-penalty":
-            pick = [int(np.argmin(np.abs(d - x))) for x in ((0.13,) if quick else
-                                                             (0.05, 0.13, 0.2))]
+            pick = [
+                int(np.argmin(np.abs(d - x))) for x in ((0.13,) if quick else (0.05, 0.13, 0.2))
+            ]
             dd, sub = d[pick], pick
         else:
             dd, sub = d, slice(None)
@@ -287,13 +320,21 @@ def model_methods(quick: bool = False) -> dict:
         err_Fs = np.abs(Fs - ref_Fs[:, sub]).max() / fscale
         gn, gs = X.fit_moduli(p, dd, phi, F - F[0], Fs)
         err_G = np.abs(gn - gn_ref[sub]).max() / np.abs(gn_ref).max()
-        good = (np.abs(F - ref_F[:, sub]) <= 1e-6 * fscale) & (np.abs(Fs - ref_Fs[:, sub])
-                                                             <= 1e-6 * fscale)
-        rows.append({"name": m, "seconds_per_solve": sec / n, "sweep_seconds": sec,
-                     "solves": n, "max_force_rel_error": float(max(err_F, err_Fs)),
-                     "max_G_n_rel_error": float(err_G),
-                     "converged_rate": float(conv[1:].mean()),
-                     "success_rate": float(good[1:].mean())})
+        good = (np.abs(F - ref_F[:, sub]) <= 1e-6 * fscale) & (
+            np.abs(Fs - ref_Fs[:, sub]) <= 1e-6 * fscale
+        )
+        rows.append(
+            {
+                "name": m,
+                "seconds_per_solve": sec / n,
+                "sweep_seconds": sec,
+                "solves": n,
+                "max_force_rel_error": float(max(err_F, err_Fs)),
+                "max_G_n_rel_error": float(err_G),
+                "converged_rate": float(conv[1:].mean()),
+                "success_rate": float(good[1:].mean()),
+            }
+        )
     by = {r["name"]: r for r in rows}
     # the analytic tier: formulas against the model's exact values
     from .model import chain
@@ -306,38 +347,130 @@ def model_methods(quick: bool = False) -> dict:
     for _ in range(100):
         chain.delta_b(p), chain.delta_c(p)
     t_exact = (time.perf_counter() - t0) / 100
-    comp = X.compression(p, np.linspace(chain.delta_b(p), chain.delta_c(p), 40)[1:-1],
-                         clamped=False)
+    comp = X.compression(
+        p, np.linspace(chain.delta_b(p), chain.delta_c(p), 40)[1:-1], clamped=False
+    )
     A_fit = X.twist_fit(p, comp, chain.delta_c(p))
     formulas = [
-        {"name": "delta_b formula 2kb/(k a0^2)", "seconds": t_formula,
-         "abs_error": abs(chain.delta_b_formula(p) - chain.delta_b(p))},
-        {"name": "delta_c formula (1 - cos th_c) + delta_b", "seconds": t_formula,
-         "abs_error": abs(chain.delta_c_formula(p) - chain.delta_c(p))},
-        {"name": "twist A = (h0/R) sqrt 2", "seconds": t_formula,
-         "abs_error": abs(chain.twist_coefficient_formula(p) - A_fit)},
-        {"name": "delta_b, delta_c exact (chain closed form)", "seconds": t_exact,
-         "abs_error": 0.0},
+        {
+            "name": "delta_b formula 2kb/(k a0^2)",
+            "seconds": t_formula,
+            "abs_error": abs(chain.delta_b_formula(p) - chain.delta_b(p)),
+        },
+        {
+            "name": "delta_c formula (1 - cos th_c) + delta_b",
+            "seconds": t_formula,
+            "abs_error": abs(chain.delta_c_formula(p) - chain.delta_c(p)),
+        },
+        {
+            "name": "twist A = (h0/R) sqrt 2",
+            "seconds": t_formula,
+            "abs_error": abs(chain.twist_coefficient_formula(p) - A_fit),
+        },
+        {
+            "name": "delta_b, delta_c exact (chain closed form)",
+            "seconds": t_exact,
+            "abs_error": 0.0,
+        },
     ]
     nm, ch = by["nelder-mead"], by["chain"]
     speedup = nm["sweep_seconds"] / ch["sweep_seconds"]  # the same sweep, side by side
-    return {"methods": rows, "speedup_vs_nelder_mead": speedup,
-            "reference": {"method": "chain, checked by 30-digit mpmath Newton",
-                          "max_rel_difference": float(max(checks)), "states": len(checks)},
-            "formulas": formulas, "sweep": {"deltas": len(d), "phi_steps": len(phi) - 1}}
+    return {
+        "methods": rows,
+        "speedup_vs_nelder_mead": speedup,
+        "reference": {
+            "method": "chain, checked by 30-digit mpmath Newton",
+            "max_rel_difference": float(max(checks)),
+            "states": len(checks),
+        },
+        "formulas": formulas,
+        "sweep": {"deltas": len(d), "phi_steps": len(phi) - 1},
+    }
 
 
 def format_model(res: dict) -> str:
-    lines = [f"model benchmark: fixed-gap sweep, {res['sweep']['deltas']} pre-compressions x "
-             f"{res['sweep']['phi_steps']} torsion steps; reference = chain, within "
-             f"{res['reference']['max_rel_difference']:.1e} of 30-digit mpmath"]
-    lines.append(f"  {'method':<20} {'ms/solve':>9} {'force err':>10} {'G_n err':>9} "
-                 f"{'success':>8}")
+    lines = [
+        f"model benchmark: fixed-gap sweep, {res['sweep']['deltas']} pre-compressions x "
+        f"{res['sweep']['phi_steps']} torsion steps; reference = chain, within "
+        f"{res['reference']['max_rel_difference']:.1e} of 30-digit mpmath"
+    ]
+    lines.append(
+        f"  {'method':<20} {'ms/solve':>9} {'force err':>10} {'G_n err':>9} {'success':>8}"
+    )
     for r in res["methods"]:
-        lines.append(f"  {r['name']:<20} {r['seconds_per_solve'] * 1e3:9.3f} "
-                     f"{r['max_force_rel_error']:10.1e} {r['max_G_n_rel_error']:9.1e} "
-                     f"{r['success_rate']:8.0%}")
-    lines.append(f"  chain is {res['speedup_vs_nelder_mead']:.0f}x faster than Nelder-Mead on the sweep")
+        lines.append(
+            f"  {r['name']:<20} {r['seconds_per_solve'] * 1e3:9.3f} "
+            f"{r['max_force_rel_error']:10.1e} {r['max_G_n_rel_error']:9.1e} "
+            f"{r['success_rate']:8.0%}"
+        )
+    lines.append(
+        f"  chain is {res['speedup_vs_nelder_mead']:.0f}x faster than Nelder-Mead on the sweep"
+    )
     for f in res["formulas"]:
         lines.append(f"  {f['name']:<44} error {f['abs_error']:.2e}  ({f['seconds'] * 1e6:.1f} us)")
+    g = res.get("goals")
+    if g:
+        lines.append(
+            f"  metagen predict end to end {g['predict_seconds']:.2f} s (goal 0.5), "
+            f"metagen test {g['test_seconds']:.2f} s (goal 3)"
+        )
+        lines.append(
+            f"  {g['designs']} designs screened in {g['screen_designs_seconds']:.2f} s "
+            f"({g['screen_designs_seconds_with_construction']:.2f} s with building the "
+            f"Design objects; {g['screen_params_seconds'] * 1e3:.0f} ms from model "
+            "constants; goal 2 s)"
+        )
     return "\n".join(lines)
+
+
+def model_goals() -> dict:
+    """The speed goals, measured here: predict and test end to end in fresh processes, and
+    1,000 designs' onsets and G_n windows through the API (the analytic tier)."""
+    from .design import Design
+    from .model.predict import screen, screen_designs
+
+    def cli(*args, repeats=3):
+        times = []
+        with tempfile.TemporaryDirectory() as tmp:
+            for _ in range(repeats):
+                cmd = [sys.executable, "-m", "metagen.cli", *args]
+                if args[0] == "test":
+                    cmd += ["--out", tmp]
+                t0 = time.perf_counter()
+                subprocess.run(cmd, check=True, capture_output=True)
+                times.append(time.perf_counter() - t0)
+        return statistics.median(times)
+
+    grid = [
+        (a, b, c)
+        for a in (-0.23, -0.22, -0.21, -0.2, -0.19)
+        for b in (0.26, 0.27, 0.28, 0.29, 0.3)
+        for c in (4.5, 4.55, 4.6, 4.65, 4.7, 4.72, 4.74, 4.76)
+    ]
+    t0 = time.perf_counter()
+    designs = [
+        Design(a=a, b=b, c=c, layers=4 + i % 5) for i, (a, b, c) in enumerate((grid * 5)[:1000])
+    ]
+    t1 = time.perf_counter()
+    screened = screen_designs(designs)
+    t2 = time.perf_counter()
+    from .model.params import params_from_design
+
+    params = [params_from_design(d) for d in designs]
+    t3 = time.perf_counter()
+    screen(params)
+    t4 = time.perf_counter()
+    return {
+        "predict_seconds": cli("predict"),
+        "test_seconds": cli("test"),
+        "designs": len(screened),
+        "screen_designs_seconds": t2 - t1,
+        "screen_designs_seconds_with_construction": t2 - t0,
+        "screen_params_seconds": t4 - t3,
+    }
+
+
+def run_model(quick: bool = False) -> dict:
+    res = model_methods(quick=quick)
+    res["goals"] = model_goals()
+    return res

@@ -551,10 +551,9 @@ def bench(
     """Time the geometry (and model) against their baselines, side by side in one run."""
     try:
         from . import bench as B
+        from .io import plots
         from .io.atomic import ensure_dir, write_all
         from .io.report import csv_bytes, json_bytes
-
-        from .io import plots
 
         folder = ensure_dir(out)
         result, blobs = {}, {}
@@ -564,7 +563,8 @@ def bench(
             blobs[folder / "geometry_scaling.csv"] = csv_bytes(g["scaling"])
             blobs[folder / "geometry_tolerance.csv"] = csv_bytes(g["points"])
             blobs[folder / "geometry_tradeoff.png"] = plots.geometry_tradeoff_png(
-                g["points"], g["printer_resolution_mm"], g["default_tolerance_mm"])
+                g["points"], g["printer_resolution_mm"], g["default_tolerance_mm"]
+            )
         if what in (BenchWhat.model, BenchWhat.all):
             m = result["model"] = B.run_model(quick=quick)
             blobs[folder / "model_methods.csv"] = csv_bytes(m["methods"])

@@ -34,7 +34,7 @@ def run(
     method: str = "chain",
     deltas=None,
     large_phi_max: float = 3.0,
-    large_steps: int = 150,
+    large_steps: int = 100,
     progress=None,
 ) -> dict:
     """Every experiment's data (no files). ``progress(stage, done, total)`` reports."""
@@ -214,25 +214,45 @@ def tables(data: dict) -> dict[str, list[dict]]:
     return {"compression": comp, "fixed_gap": gap, "fixed_load": load, "large_torsion": big}
 
 
-def write(data: dict, folder: Path) -> list[Path]:
-    """CSV and PNG of every experiment into ``folder`` (rendered first, then written)."""
+def _draw(name: str, data: dict) -> bytes:
     from .io import plots
+
+    return getattr(plots, f"{name}_png")(data)
+
+
+def write(data: dict, folder: Path, *, workers: int = 2) -> list[Path]:
+    """CSV and PNG of every experiment into ``folder`` (rendered first, then written).
+
+    The charts are drawn in ``workers`` forked processes (matplotlib is single-threaded and
+    its import and drawing are most of the harness's time); 1 draws them here.
+    """
     from .io.atomic import ensure_dir, write_all
     from .io.report import csv_bytes
 
     folder = ensure_dir(folder)
     rows = tables(data)
-    draw = {
-        "compression": plots.compression_png,
-        "fixed_gap": plots.fixed_gap_png,
-        "fixed_load": plots.fixed_load_png,
-        "large_torsion": plots.large_torsion_png,
-    }
+    pngs = _charts(data, workers)
     blobs = {}
     for name in EXPERIMENTS:
         blobs[folder / f"{name}.csv"] = csv_bytes(rows[name])
-        blobs[folder / f"{name}.png"] = draw[name](data[name])
+        blobs[folder / f"{name}.png"] = pngs[name]
     return write_all(blobs)
+
+
+def _charts(data: dict, workers: int) -> dict[str, bytes]:
+    if workers > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        try:
+            ctx = mp.get_context("fork")
+        except ValueError:  # no fork on this platform: draw them here
+            ctx = None
+        if ctx is not None:
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                futures = {n: pool.submit(_draw, n, data[n]) for n in EXPERIMENTS}
+                return {n: f.result() for n, f in futures.items()}
+    return {n: _draw(n, data[n]) for n in EXPERIMENTS}
 
 
 def summary(data: dict) -> dict:

@@ -53,7 +53,9 @@ def max_deviation(vertices: np.ndarray, faces: np.ndarray, design: Design) -> di
     out = {}
     for name, mask, radius in (("outer", outer, design.r_outer), ("bore", bore, design.r_inner)):
         pts = _samples(tri[mask]).reshape(-1, 3)
-        out[name] = float(np.abs(np.hypot(pts[:, 0], pts[:, 1]) - radius).max()) if len(pts) else 0.0
+        out[name] = (
+            float(np.abs(np.hypot(pts[:, 0], pts[:, 1]) - radius).max()) if len(pts) else 0.0
+        )
     pts = _samples(tri[walls]).reshape(-1, 3)
     n, R, p = design.pores, design.r_outer, design.pitch_z
     ang = np.arctan2(pts[:, 1], pts[:, 0])
@@ -98,9 +100,10 @@ def hinge_ligaments(vertices: np.ndarray, faces: np.ndarray, design: Design) -> 
         e = edges[on[edges].all(axis=1)]
         uv = np.column_stack([radius * theta, v[:, 2]])
 
-        def pore(phi):
-            near = (np.abs(np.angle(np.exp(1j * (theta - phi)))) < dphi / 2) & \
-                (np.abs(v[:, 2] - z0) < design.pitch_z / 2)
+        def pore(phi, e=e):
+            near = (np.abs(np.angle(np.exp(1j * (theta - phi)))) < dphi / 2) & (
+                np.abs(v[:, 2] - z0) < design.pitch_z / 2
+            )
             return e[near[e].all(axis=1)]
 
         ea, eb = pore(0.0), pore(dphi)

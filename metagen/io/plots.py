@@ -7,10 +7,19 @@ import io
 import numpy as np
 
 
-def _fig(rows: int, cols: int, w: float = 5.2, h: float = 3.6):
+def _fig(rows: int, cols: int, w: float = 5.2, h: float = 3.6, right: float = 0.97):
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(w * cols, h * rows), dpi=110, layout="constrained")
+    # fixed margins: a constrained layout costs ~0.3 s a figure, more than the drawing
+    fig = Figure(figsize=(w * cols, h * rows), dpi=110)
+    fig.subplots_adjust(
+        left=0.09 if cols == 1 else 0.07,
+        right=right,
+        bottom=0.12 / rows,
+        top=1 - 0.08 / rows,
+        wspace=0.25,
+        hspace=0.38,
+    )
     axes = fig.subplots(rows, cols, squeeze=False)
     return fig, axes
 
@@ -126,7 +135,7 @@ def fixed_load_png(data: dict) -> bytes:
 
 def large_torsion_png(data: dict) -> bytes:
     """Fig. 4c, 4e: forces and moduli over a full +- torsion cycle."""
-    fig, ax = _fig(2, 1, w=9.0, h=3.4)
+    fig, ax = _fig(2, 1, w=9.0, h=3.4, right=0.91)
     phi = data["phi"]
     n = len(phi)
     q = n // 4
@@ -169,13 +178,17 @@ def geometry_tradeoff_png(points: list[dict], resolution_mm: float, default_tol:
     """Build time against accuracy (log-log), one curve per strategy and part size."""
     fig, ax = _fig(1, 2, w=5.6, h=4.2)
     marks = {"symmetric": "o-", "batch": "s--", "naive": "^:"}
-    for metric, a, label in (("max_deviation_mm", ax[0, 0], "largest deviation from the exact "
-                              "surface (mm)"),
-                             ("ligament_error_mm", ax[0, 1], "thinnest-ligament error (mm)")):
+    for metric, a, label in (
+        ("max_deviation_mm", ax[0, 0], "largest deviation from the exact surface (mm)"),
+        ("ligament_error_mm", ax[0, 1], "thinnest-ligament error (mm)"),
+    ):
         keys = sorted({(r["strategy"], r["layers"]) for r in points if r.get("ok")})
         for strat, layers in keys:
-            rows = [r for r in points if r.get("ok") and r["strategy"] == strat
-                    and r["layers"] == layers]
+            rows = [
+                r
+                for r in points
+                if r.get("ok") and r["strategy"] == strat and r["layers"] == layers
+            ]
             rows.sort(key=lambda r: r["tolerance_mm"])
             x = [max(r[metric], 1e-6) for r in rows]
             y = [r["seconds"] * 1e3 for r in rows]
@@ -184,8 +197,14 @@ def geometry_tradeoff_png(points: list[dict], resolution_mm: float, default_tol:
                 if r["tolerance_mm"] == default_tol and strat == "symmetric":
                     a.plot(xx, yy, "r*", ms=14, zorder=5)
         a.axvline(resolution_mm, color="k", lw=1, ls="--")
-        a.text(resolution_mm, a.get_ylim()[1] if False else 0.95, " print resolution 0.1 mm",
-               transform=a.get_xaxis_transform(), fontsize=7, va="top")
+        a.text(
+            resolution_mm,
+            a.get_ylim()[1] if False else 0.95,
+            " print resolution 0.1 mm",
+            transform=a.get_xaxis_transform(),
+            fontsize=7,
+            va="top",
+        )
         a.set(xscale="log", yscale="log", xlabel=label, ylabel="build time (ms, median)")
         a.grid(True, which="both", alpha=0.3)
     ax[0, 0].set_title(f"geometry: time against error (red star: default {default_tol:g} mm)")
@@ -201,21 +220,36 @@ def model_pareto_png(res: dict) -> bytes:
     for r in res["methods"]:
         x = max(r["max_force_rel_error"], 1e-16)
         a.plot(x, r["seconds_per_solve"], "o", ms=7)
-        a.annotate(f"{r['name']} ({r['success_rate']:.0%})", (x, r["seconds_per_solve"]),
-                   fontsize=7, xytext=(4, 4), textcoords="offset points")
+        a.annotate(
+            f"{r['name']} ({r['success_rate']:.0%})",
+            (x, r["seconds_per_solve"]),
+            fontsize=7,
+            xytext=(4, 4),
+            textcoords="offset points",
+        )
     a.axvline(1e-6, color="k", ls="--", lw=1)
     a.text(1e-6, 0.02, " 1e-6 goal", transform=a.get_xaxis_transform(), fontsize=7)
-    a.set(xscale="log", yscale="log", xlabel="largest force error over the sweep (relative)",
-          ylabel="seconds per solve", title="fixed-gap G_n/G_s sweep: every method "
-                                            "(success rate)")
+    a.set(
+        xscale="log",
+        yscale="log",
+        xlabel="largest force error over the sweep (relative)",
+        ylabel="seconds per solve",
+        title="fixed-gap G_n/G_s sweep: every method (success rate)",
+    )
     a.grid(True, which="both", alpha=0.3)
     b = ax[0, 1]
     for f in res["formulas"]:
         x = max(f["abs_error"], 1e-16)
         b.plot(x, f["seconds"], "s", ms=7)
-        b.annotate(f["name"], (x, f["seconds"]), fontsize=7, xytext=(4, 4),
-                   textcoords="offset points")
-    b.set(xscale="log", yscale="log", xlabel="absolute error against the model's exact value "
-          "(1e-16 = exact)", ylabel="seconds per evaluation", title="the analytic tier")
+        b.annotate(
+            f["name"], (x, f["seconds"]), fontsize=7, xytext=(4, 4), textcoords="offset points"
+        )
+    b.set(
+        xscale="log",
+        yscale="log",
+        xlabel="absolute error against the model's exact value (1e-16 = exact)",
+        ylabel="seconds per evaluation",
+        title="the analytic tier",
+    )
     b.grid(True, which="both", alpha=0.3)
     return _png(fig)

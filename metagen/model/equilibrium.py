@@ -269,15 +269,21 @@ def _reduced_gap(p: ModelParams, H: float, X: float, theta, c, s):
     c0, c1 = H / p.a0 - float(c.sum()), X / p.a0 - float(s.sum())
     w0, w1 = (g11 * c0 - g01 * c1) / det, (g00 * c1 - g01 * c0) / det
     ka2 = p.k * p.a0 * p.a0
-    E = p.kb * float(theta @ theta) + p.kc * float((over * over)[on].sum()) \
+    E = (
+        p.kb * float(theta @ theta)
+        + p.kc * float((over * over)[on].sum())
         + 0.5 * ka2 * (c0 * w0 + c1 * w1)
+    )
     d1 = np.where(on, 2.0 * over * np.sign(theta), 0.0)
     s2, c2 = 2.0 * s * c, c * c - s * s
-    grad = (2.0 * p.kb * theta + p.kc * d1 + ka2 * (w0 * s - w1 * c)
-            - 0.5 * ka2 * (-s2 * w0 * w0 + 2.0 * c2 * w0 * w1 + s2 * w1 * w1))
+    grad = (
+        2.0 * p.kb * theta
+        + p.kc * d1
+        + ka2 * (w0 * s - w1 * c)
+        - 0.5 * ka2 * (-s2 * w0 * w0 + 2.0 * c2 * w0 * w1 + s2 * w1 * w1)
+    )
     lam0, lam1 = p.k * p.a0 * w0, p.k * p.a0 * w1
     return E, grad, w0 * c + w1 * s, -lam0, lam1
-
 
 
 def reduced_energy(p: ModelParams, ld: Loading, theta, want_grad=True):
@@ -308,8 +314,10 @@ def reduced_energy(p: ModelParams, ld: Loading, theta, want_grad=True):
     if len(rows) == 2:  # the 2 x 2 solve by hand: this runs in every descent step
         det = G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0]
         if abs(det) > 1e-12 * (G[0, 0] * G[1, 1] + 1e-300):
-            w = np.array([G[1, 1] * cv[0] - G[0, 1] * cv[1],
-                          G[0, 0] * cv[1] - G[1, 0] * cv[0]]) / det
+            w = (
+                np.array([G[1, 1] * cv[0] - G[0, 1] * cv[1], G[0, 0] * cv[1] - G[1, 0] * cv[0]])
+                / det
+            )
         else:  # parallel beams: the least-norm answer
             w = np.linalg.lstsq(G, cv, rcond=None)[0]
     else:

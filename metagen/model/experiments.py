@@ -177,6 +177,15 @@ def exact_limits(p: ModelParams, deltas) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ----------------------------------------------------------------------- fixed load
+def _merge(full: State, part: State, idx) -> State:
+    """``full`` with the problems ``idx`` replaced by ``part``'s."""
+    fields = ("theta", "e", "P", "S", "energy", "residual", "converged", "min_eig")
+    out = {f: getattr(full, f).copy() for f in fields}
+    for f in fields:
+        out[f][idx] = getattr(part, f)
+    return State(**out, iterations=part.iterations, eig_floor=part.eig_floor)
+
+
 def fixed_load_torsion(p: ModelParams, forces, phi=None, *, progress=None) -> dict:
     """Clamped under a fixed axial force F (N), then torsion at that force: the axial strain
     delta + delta_n and F_s against phi (Fig. 3a, b), and the moduli.
@@ -199,31 +208,31 @@ def fixed_load_torsion(p: ModelParams, forces, phi=None, *, progress=None) -> di
     slope0 = np.gradient(mono, grid)
     for k, g in enumerate(gammas):
         lo, hi = np.full(B, np.nan), np.full(B, np.nan)  # brackets: F(lo) < F0 < F(hi)
-        d_prev = F_prev = None
-        for _ in range(60):
-            st_k = solve(p, Loading.gap(p, d, g), start=st)
+        d_prev, F_prev = d.copy(), np.full(B, np.nan)
+        ok, act = np.zeros(B, bool), np.arange(B)
+        st_k = st
+        for _ in range(60):  # only the loads not yet matched are solved again
+            sub = solve(p, Loading.gap(p, d[act], g), start=st.take(act))
+            st_k = _merge(st_k, sub, act)
             err = p.n * st_k.P - F0
             ok = np.abs(err) <= LOAD_RTOL * np.maximum(np.abs(F0), 1e-3)
-            if ok.all():
-                break
             lo = np.where(err < 0, np.fmax(lo, d), lo)
             hi = np.where(err > 0, np.fmin(hi, d), hi)
-            if d_prev is None:
-                slope = np.interp(d, grid, slope0)
-            else:
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    slope = (err - F_prev) / (d - d_prev)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                slope = (err - F_prev) / (d - d_prev)
+            slope = np.where(np.isnan(F_prev), np.interp(d, grid, slope0), slope)
             slope = np.where(np.isfinite(slope) & (slope > 1e-3), slope, 1e-3)
-            d_prev, F_prev = d.copy(), err
             step = np.clip(d - err / slope, 0.0, 0.9)
             # a secant step that leaves the bracket (a jump of the force) bisects instead
             both = np.isfinite(lo) & np.isfinite(hi)
             out = both & ((step <= lo) | (step >= hi))
             step = np.where(out, 0.5 * (lo + hi), step)
-            done = ok | (both & (hi - lo < 1e-12))
-            d = np.where(done, d, step)
+            done = ok | (both & (hi - lo < 1e-9))  # a jump located to 1e-9 in strain
             if done.all():
                 break
+            act = np.flatnonzero(~done)
+            d_prev[act], F_prev[act] = d[act], err[act]
+            d[act] = step[act]
         st = st_k
         strain[k], Fs[k] = d, p.n * st.S
         conv[k], resid[k] = st.stable, st.residual

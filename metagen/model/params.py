@@ -121,18 +121,21 @@ class ModelParams:
 def _axial_compliance(design: Design) -> float:
     """Integral of dz / A(z) over one pitch of one column (1/mm): the column's axial
     compliance per unit Young's modulus. A(z) is the material of one sector (angle 2 pi/n)
-    between the walls at height z: a grid over (angle, radius) minus the pore, whose section
-    at radius rho is the contour seen through the cone (so it scales with rho)."""
+    between the walls at height z: the integral over rho of rho times the sector's angle
+    minus the pore's. Through the cone the pore's section at (rho, z) depends on z / rho
+    only, so its angular width is tabulated once over zeta = z / rho and interpolated."""
     n, R, p = design.pores, design.r_outer, design.pitch_z
-    psi = np.linspace(-math.pi / n, math.pi / n, 241)[:, None, None]
-    rho = np.linspace(design.r_inner, design.r_outer, 17)[None, :, None]
-    z = np.linspace(-0.5 * p, 0.5 * p, 161)[None, None, :]
+    psi = np.linspace(-math.pi / n, math.pi / n, 121)[:, None]
+    zeta = np.linspace(-0.5 * p / design.r_inner, 0.5 * p / design.r_inner, 161)[None, :]
     x = R * np.tan(psi)  # the ray through angle psi meets the tangent plane at x
-    y = (z / rho) * np.hypot(R, x)  # and at height z on radius rho comes from this y
+    y = zeta * np.hypot(R, x)  # and at height z on radius rho comes from this y
     inside = np.hypot(x, y) < s_of_u(np.arctan2(y, x), design.a, design.b, design.c)
-    material = (~inside).mean(axis=0) * (2.0 * math.pi / n)  # angle of material (rho, z)
-    area = np.trapezoid(material * rho[0], rho[0, :, 0], axis=0)  # mm^2 at each z
-    return float(np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0, 0]))
+    material = (~inside).mean(axis=0) * (2.0 * math.pi / n)  # angle of material at zeta
+    rho = np.linspace(design.r_inner, design.r_outer, 17)[:, None]
+    z = np.linspace(-0.5 * p, 0.5 * p, 161)[None, :]
+    ang = np.interp(z / rho, zeta[0], material)
+    area = np.trapezoid(ang * rho, rho[:, 0], axis=0)  # mm^2 at each z
+    return float(np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0]))
 
 
 def _hinge_bending(design: Design) -> float:
@@ -156,13 +159,17 @@ def _closing_ratio(design: Design) -> float:
 
 
 _PAPER_GEOMETRY: dict = {}
+SHAPE_FIELDS = ("a", "b", "c", "pores", "r_outer", "r_inner", "pitch_z")  # what maps to k, kb
 
 
 def _paper_geometry() -> dict:
     if not _PAPER_GEOMETRY:
         d = Design()
         _PAPER_GEOMETRY.update(
-            compliance=_axial_compliance(d), bending=_hinge_bending(d), closing=_closing_ratio(d)
+            design=d,
+            compliance=_axial_compliance(d),
+            bending=_hinge_bending(d),
+            closing=_closing_ratio(d),
         )
     return _PAPER_GEOMETRY
 
@@ -183,7 +190,7 @@ def extrapolation(design: Design) -> list[str]:
     """How this design departs from the calibration point (the paper's), beyond the stated
     tolerances: absolute for a and b, relative for lengths, exact for pores. Layers and Y
     enter the model directly and are not extrapolations."""
-    ref = Design()
+    ref = _paper_geometry()["design"]
     far = []
     for key, tol in CALIBRATION_TOLERANCE.items():
         v, r = getattr(design, key), getattr(ref, key)
@@ -210,12 +217,8 @@ def params_from_design(design: Design, youngs: float | None = None) -> ModelPara
     y = PAPER_Y if youngs is None else youngs
     _positive("youngs", y, "Pa")
     paper = _paper_geometry()
-    if design == Design(
-        layers=design.layers,
-        tolerance=design.tolerance,
-        clamps=design.clamps,
-        clamp_height=design.clamp_height,
-    ):
+    ref = paper["design"]
+    if all(getattr(design, f) == getattr(ref, f) for f in SHAPE_FIELDS):
         ratio_k = ratio_b = ratio_q = 1.0  # the calibration point itself: exact
     else:
         ratio_k = paper["compliance"] / _axial_compliance(design)

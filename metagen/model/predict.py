@@ -231,7 +231,12 @@ def screen(params: list[ModelParams], phi_max: float = PHI_FIT_MAX) -> list[dict
     if not params:
         return []
     arr = lambda f: np.array([f(p) for p in params], dtype=float)  # noqa: E731
-    k, kb, kc, a0 = arr(lambda p: p.k), arr(lambda p: p.kb), arr(lambda p: p.kc), arr(lambda p: p.a0)
+    k, kb, kc, a0 = (
+        arr(lambda p: p.k),
+        arr(lambda p: p.kb),
+        arr(lambda p: p.kc),
+        arr(lambda p: p.a0),
+    )
     tc, h0, R = arr(lambda p: p.theta_c), arr(lambda p: p.h0), arr(lambda p: p.mean_radius)
     q = 2.0 * kb / (k * a0 * a0)
     with np.errstate(invalid="ignore"):
@@ -243,12 +248,25 @@ def screen(params: list[ModelParams], phi_max: float = PHI_FIT_MAX) -> list[dict
     out = []
     for i in range(len(params)):
         lo = max(float(d_plus[i]), float(db[i]))
-        out.append({
-            "delta_b": float(db[i]), "delta_c": float(dc[i]),
-            "regimes": [{"from": 0.0, "to": float(db[i]), "G_n_sign": "-"},
-                        {"from": float(db[i]), "to": lo, "G_n_sign": "0"},
-                        {"from": lo, "to": float(d_end[i]), "G_n_sign": "+"},
-                        {"from": float(d_end[i]), "to": None, "G_n_sign": "0"}],
-            "tier": "analytic (closed-form branch, phi_max = %g rad)" % phi_max,
-        })
+        out.append(
+            {
+                "delta_b": float(db[i]),
+                "delta_c": float(dc[i]),
+                "regimes": [
+                    {"from": 0.0, "to": float(db[i]), "G_n_sign": "-"},
+                    {"from": float(db[i]), "to": lo, "G_n_sign": "0"},
+                    {"from": lo, "to": float(d_end[i]), "G_n_sign": "+"},
+                    {"from": float(d_end[i]), "to": None, "G_n_sign": "0"},
+                ],
+                "tier": f"analytic (closed-form branch, phi_max = {phi_max:g} rad)",
+            }
+        )
     return out
+
+
+def screen_designs(designs, phi_max: float = PHI_FIT_MAX) -> list[dict]:
+    """:func:`screen` for designs: the mapping to the model's constants, then the closed
+    forms (about 2 ms a design, nearly all of it the mapping)."""
+    from .params import params_from_design
+
+    return screen([params_from_design(d) for d in designs], phi_max)

@@ -10,8 +10,18 @@ from __future__ import annotations
 from .params import ModelParams
 
 
-def refine(p: ModelParams, delta: float, gamma: float, theta, e, P, S, *, digits: int = 30,
-           max_iter: int = 30):
+def refine(
+    p: ModelParams,
+    delta: float,
+    gamma: float,
+    theta,
+    e,
+    P,
+    S,
+    *,
+    digits: int = 30,
+    max_iter: int = 30,
+):
     """Refine one fixed-gap equilibrium to ``digits`` digits; returns mpf values
     (theta list, e list, P, S, energy, residual)."""
     import mpmath as mp
@@ -31,15 +41,19 @@ def refine(p: ModelParams, delta: float, gamma: float, theta, e, P, S, *, digits
         return mp.mpf(0), mp.mpf(0), mp.mpf(0)
 
     def residual(z):
-        th, ee, Pz, Sz = z[:l], z[l:2 * l], z[2 * l], z[2 * l + 1]
+        th, ee, Pz, Sz = z[:l], z[l : 2 * l], z[2 * l], z[2 * l + 1]
         r = []
         for t, x in zip(th, ee, strict=True):
             _, d1, _ = contact(t)
             r.append(2 * kb * t + kc * d1 - a0 * (1 + x) * (Pz * mp.sin(t) + Sz * mp.cos(t)))
         for t, x in zip(th, ee, strict=True):
             r.append(k * a0 * a0 * x + a0 * (Pz * mp.cos(t) - Sz * mp.sin(t)))
-        r.append(k * a0 * (a0 * mp.fsum((1 + x) * mp.cos(t) for t, x in zip(th, ee, strict=True)) - H))
-        r.append(k * a0 * (a0 * mp.fsum((1 + x) * mp.sin(t) for t, x in zip(th, ee, strict=True)) - X))
+        r.append(
+            k * a0 * (a0 * mp.fsum((1 + x) * mp.cos(t) for t, x in zip(th, ee, strict=True)) - H)
+        )
+        r.append(
+            k * a0 * (a0 * mp.fsum((1 + x) * mp.sin(t) for t, x in zip(th, ee, strict=True)) - X)
+        )
         return mp.matrix(r)
 
     def jacobian(z):
@@ -64,7 +78,10 @@ def refine(p: ModelParams, delta: float, gamma: float, theta, e, P, S, *, digits
         step = mp.lu_solve(jacobian(z), -R)
         z = [zi + step[i] for i, zi in enumerate(z)]
         R = residual(z)
-    th, ee = z[:l], z[l:2 * l]
-    E = kb * mp.fsum(t * t for t in th) + k * a0 * a0 / 2 * mp.fsum(x * x for x in ee) \
+    th, ee = z[:l], z[l : 2 * l]
+    E = (
+        kb * mp.fsum(t * t for t in th)
+        + k * a0 * a0 / 2 * mp.fsum(x * x for x in ee)
         + kc * mp.fsum(contact(t)[0] for t in th)
+    )
     return th, ee, z[2 * l], z[2 * l + 1], E, mp.norm(R)

@@ -185,8 +185,11 @@ def _kicks(p, ld1, base, st, i):
 
 def _descend(p, ld1: Loading, theta0) -> State:
     """Energy descent at the held gap (BFGS on the eliminated energy), polished by Newton."""
-    x = _bfgs(lambda t: reduced_energy(p, ld1, t)[:2], np.asarray(theta0, float),
-              gtol=1e-9 * p.k * p.a0**2)  # Newton's basin; Newton makes it exact
+    x = _bfgs(
+        lambda t: reduced_energy(p, ld1, t)[:2],
+        np.asarray(theta0, float),
+        gtol=1e-9 * p.k * p.a0**2,
+    )  # Newton's basin; Newton makes it exact
     _, _, e, P, S = reduced_energy(p, ld1, x)
     return newton(p, ld1, x[None], e[None], np.atleast_1d(P), np.atleast_1d(S))
 
