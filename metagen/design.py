@@ -65,7 +65,7 @@ class Design:
     pitch_z: float = 10.025
     clamp_height: float = 3.0
     clamps: bool = True
-    tolerance: float = 0.025
+    tolerance: float = 0.05  # mm; see README "Speed against accuracy" for why
     min_beam: float | None = None
 
     def __post_init__(self):
@@ -162,6 +162,8 @@ class Design:
     def _c_max(self) -> float:
         """Largest c whose pores keep TOUCH_GAP_MM apart (bisection, for error messages)."""
         lo, hi = 0.0, self.c
+        while self._gap(hi) >= TOUCH_GAP_MM:  # bracket the limit from above first
+            lo, hi = hi, 1.5 * hi
         for _ in range(40):
             mid = 0.5 * (lo + hi)
             lo, hi = (mid, hi) if self._gap(mid) >= TOUCH_GAP_MM else (lo, mid)

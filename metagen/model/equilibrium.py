@@ -240,15 +240,21 @@ def newton(
             if not bad.any():
                 break
             t[bad] *= 0.5
-        z[idx] = trial
-        norm[idx] = nt
-        keep = nt > tol * ref
+        # a step that left the finite numbers is refused: that problem stops, unconverged
+        finite = np.isfinite(nt) & np.isfinite(trial).all(axis=1)
+        z[idx[finite]] = trial[finite]
+        norm[idx[finite]] = nt[finite]
+        keep = finite & (nt > tol * ref)
         idx, R, Jm = idx[keep], Rt[keep], Jt[keep]
     theta, e, P, S = _unpack(ld, z, l)
     theta, e = theta.copy(), e.copy()
     P, S = np.array(P, dtype=float), np.array(S, dtype=float)
-    ok = norm <= tol * ref * 10.0
-    eig = reduced_min_eig(p, ld, theta, e, P, S)
+    finite = np.isfinite(theta).all(1) & np.isfinite(e).all(1) & np.isfinite(P) & np.isfinite(S)
+    ok = (norm <= tol * ref * 10.0) & finite
+    eig = np.full(B, np.nan)  # a diverged problem has no curvature to report
+    if finite.any():
+        f = np.flatnonzero(finite)
+        eig[f] = reduced_min_eig(p, _sub(ld, f), theta[f], e[f], P[f], S[f])
     return State(theta, e, P, S, energy(p, theta, e), norm, ok, eig, it, MARGINAL * ref)
 
 
@@ -268,6 +274,8 @@ def _reduced_gap(p: ModelParams, H: float, X: float, theta, c, s):
         return None
     c0, c1 = H / p.a0 - float(c.sum()), X / p.a0 - float(s.sum())
     w0, w1 = (g11 * c0 - g01 * c1) / det, (g00 * c1 - g01 * c0) / det
+    if not (abs(w0) < 1e150 and abs(w1) < 1e150):  # nearly parallel: an optimiser's far probe
+        return np.inf, np.full_like(theta, np.nan), np.full_like(theta, np.nan), np.nan, np.nan
     ka2 = p.k * p.a0 * p.a0
     E = (
         p.kb * float(theta @ theta)
@@ -295,6 +303,9 @@ def reduced_energy(p: ModelParams, ld: Loading, theta, want_grad=True):
     kb sum th^2 + kc sum phi + 1/2 k a0^2 c^T G^+ c, smooth and unconstrained in theta.
     One problem (ld of size 1); returns (E, dE/dtheta, e, P, S).
     """
+    if not np.isfinite(theta).all():  # a diverged descent: infinitely bad, never accepted
+        nan = np.full_like(theta, np.nan)
+        return np.inf, nan, nan, np.nan, np.nan
     c, s = np.cos(theta), np.sin(theta)
     if ld.hold_height and ld.hold_travel:
         out = _reduced_gap(p, ld.height[0], ld.travel[0], theta, c, s)

@@ -199,6 +199,8 @@ def _bfgs(fg, x, gtol: float = 1e-13, max_iter: int = 400):
     an order of magnitude cheaper than a general optimiser's call overhead, and it only has
     to bring the state into Newton's basin (Newton then makes it exact)."""
     f, g = fg(x)
+    if not (np.isfinite(f) and np.isfinite(g).all()):
+        return x
     H = np.eye(len(x)) * (0.02 / max(1e-12, np.abs(g).max()))
     for _ in range(max_iter):
         if np.abs(g).max() < gtol:
@@ -207,13 +209,15 @@ def _bfgs(fg, x, gtol: float = 1e-13, max_iter: int = 400):
         if d @ g >= 0:  # not a descent direction: restart from steepest descent
             H = np.eye(len(x)) * (0.02 / max(1e-12, np.abs(g).max()))
             d = -H @ g
-        t = 1.0
-        while True:
+        t, xn, fn, gn = 1.0, x, np.inf, g
+        for _ in range(40):
             xn = x + t * d
             fn, gn = fg(xn)
-            if fn <= f + 1e-4 * t * (g @ d) or t < 1e-12:
+            if fn <= f + 1e-4 * t * (g @ d):
                 break
             t *= 0.5
+        if not (np.isfinite(fn) and fn <= f):  # no descent found: stop where it was
+            break
         sv, yv = xn - x, gn - g
         sy = sv @ yv
         if sy > 1e-300:
