@@ -124,7 +124,19 @@ def tolerance_sweep(
             try:
                 sec, solid = _median_time(lambda b=builder, d=d: b(d), repeats)
             except GeometryError as exc:
-                rows.append({**row, "seconds": float("nan"), "ok": False, "error": str(exc)})
+                rows.append(
+                    {
+                        **row,
+                        "seconds": float("nan"),
+                        "triangles": 0,
+                        "stl_bytes": 0,
+                        "volume_rel_error": float("nan"),
+                        "max_deviation_mm": float("nan"),
+                        "ligament_error_mm": float("nan"),
+                        "ok": False,
+                        "error": str(exc),
+                    }
+                )
                 continue
             mesh = solid.to_mesh()
             v = np.asarray(mesh.vert_properties, dtype=np.float32)[:, :3]
@@ -385,6 +397,25 @@ def model_methods(quick: bool = False) -> dict:
         },
         "formulas": formulas,
         "sweep": {"deltas": len(d), "phi_steps": len(phi) - 1},
+    }
+
+
+def _screen_tier(p) -> dict:
+    """The G_n windows from the closed forms against the full sweep's, for the paper's model:
+    the largest difference of a window boundary (the sweep's grid is 0.005)."""
+    from .model.predict import predict, screen
+
+    t0 = time.perf_counter()
+    for _ in range(100):
+        fast = screen([p])[0]["regimes"]
+    sec = (time.perf_counter() - t0) / 100
+    full = predict(p).regimes
+    f = next(r for r in fast if r["G_n_sign"] == "+")
+    s = next(r for r in full if r["G_n_sign"] == "+")
+    return {
+        "name": "G_n windows, analytic tier (screen)",
+        "seconds": sec,
+        "abs_error": max(abs(f["from"] - s["from"]), abs(f["to"] - s["to"])),
     }
 
 

@@ -532,6 +532,60 @@ def _check_name(name: str) -> None:
         )
 
 
+@app.command()
+def check(
+    file: Annotated[Path, typer.Argument(help="An STL or 3MF to check before printing.")],
+    printer: Annotated[str, typer.Option(help="Printer profile NAME or PATH.")] = "form2-elastic",
+    json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+):
+    """Check any mesh against the printer: exit 0 if it will print, 1 if not (with reasons)."""
+    try:
+        from .io.meshfiles import load_mesh
+        from .io.templates import load_printer
+        from .printability import check_file
+
+        profile = load_printer(printer)
+        if not file.is_file():
+            raise ParameterError("FILE", str(file), "an existing STL or 3MF file")
+        if file.suffix.lower() not in (".stl", ".3mf"):
+            raise ParameterError("FILE", str(file), "a .stl or .3mf file")
+        mesh = load_mesh(file)
+        verdict = check_file(mesh, profile)
+    except MetagenError as exc:
+        _fail(exc)
+    except Exception as exc:  # a file trimesh cannot read is the user's input
+        _fail(ParameterError("FILE", str(file), "a readable STL or 3MF", f"{exc}."))
+    if json_out:
+        from .io.report import json_bytes
+
+        typer.echo(json_bytes({"file": str(file), **verdict.to_dict()}).decode(), nl=False)
+    else:
+        c = verdict.checks
+        m = c["mesh"]
+        rows = [
+            ("file", str(file)),
+            (
+                "mesh",
+                f"{m['triangles']} triangles, {m['bodies']} bod"
+                f"{'y' if m['bodies'] == 1 else 'ies'}, "
+                f"{'watertight' if m['watertight'] else 'NOT watertight'}, "
+                f"{'consistently wound' if m['winding_consistent'] else 'winding flips'}, "
+                f"{m['cavities']} enclosed cavities",
+            ),
+            (
+                "size",
+                " x ".join(f"{e:.2f}" for e in m["extent"]) + " mm, "
+                f"{m['volume_mm3'] / 1000:.2f} mL resin",
+            ),
+            ("thinnest wall", f"{c['thinnest_wall_mm']:.3f} mm (measured on the mesh)"),
+            ("verdict", f"{verdict.verdict} on {verdict.printer}"),
+        ]
+        rows += [("  error", e) for e in verdict.errors]
+        rows += [("  warning", w) for w in verdict.warnings]
+        typer.echo(_table(rows))
+    raise typer.Exit(0 if verdict.printable else 1)
+
+
 class BenchWhat(StrEnum):
     geometry = "geometry"
     model = "model"

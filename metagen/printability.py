@@ -164,3 +164,130 @@ def assess(design: Design, stats: MeshStats, printer: PrinterProfile) -> Printab
         e1.append(f"the mesh has genus {stats.genus}, the design expects {design.expected_genus}")
     checks = {**mesh_checks, "genus": stats.genus, "ligaments": lig}
     return Printability(printer.name, tuple(e1 + e2), tuple(w1 + w2), checks)
+
+
+def _barycentric_points(tri: np.ndarray, spacing: float):
+    """Points on each triangle about ``spacing`` apart, rows along its longest edge (so a
+    long sliver costs what its area costs): (points, owner index)."""
+    e = np.linalg.norm(tri[:, [1, 2, 0]] - tri, axis=2)
+    longest = np.argmax(e, axis=1)
+    roll = (np.arange(3)[None, :] + longest[:, None]) % 3
+    t = np.take_along_axis(tri, roll[:, :, None], axis=1)
+    base = t[:, 1] - t[:, 0]
+    length = np.linalg.norm(base, axis=1)
+    height = np.linalg.norm(np.cross(base, t[:, 2] - t[:, 0]), axis=1) / np.maximum(length, 1e-300)
+    n_a = np.ceil(length / spacing).astype(np.int64) + 1
+    n_b = np.ceil(height / spacing).astype(np.int64) + 1
+    counts = n_a * n_b
+    owner = np.repeat(np.arange(len(t)), counts)
+    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+    a = (local % n_a[owner]) / np.maximum(n_a[owner] - 1, 1)
+    b = (local // n_a[owner]) / np.maximum(n_b[owner] - 1, 1)
+    p0, p1, p2 = t[owner, 0], t[owner, 1], t[owner, 2]
+    pts = (1 - b)[:, None] * ((1 - a)[:, None] * p0 + a[:, None] * p1) + b[:, None] * p2
+    return pts, owner
+
+
+def _exit_distance(o, d, tri):
+    """Moller-Trumbore: distance along d from o to each paired triangle (inf if missed)."""
+    v0, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    pvec = np.cross(d, e2)
+    det = np.einsum("ij,ij->i", e1, pvec)
+    good = np.abs(det) > 1e-14
+    inv = np.where(good, 1.0 / np.where(good, det, 1.0), 0.0)
+    tvec = o - v0
+    u = np.einsum("ij,ij->i", tvec, pvec) * inv
+    qvec = np.cross(tvec, e1)
+    v = np.einsum("ij,ij->i", d, qvec) * inv
+    t = np.einsum("ij,ij->i", e2, qvec) * inv
+    hit = good & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-9)
+    return np.where(hit, t, np.inf)
+
+
+def thinnest_wall(
+    mesh, search_mm: float = 1.0, opposite: float = 0.5, fine_mm: float = 0.05
+) -> dict:
+    """The thinnest wall measured on the mesh itself, by rays cast inward from its surface.
+
+    A ray leaves the material through the far side of its wall; only facets facing roughly
+    the other way (normals more than 120 degrees apart, ``opposite`` = 0.5) count as that far
+    side, since at a convex edge a ray from a small facet would otherwise "exit" through its
+    neighbour a hair away. First every facet's centroid casts a ray against the facets near it
+    (a k-d tree of points on every facet, so long slivers are found near any of their points);
+    then the facets within 1.5x of the thinnest wall so found cast again from points
+    ``fine_mm`` apart over them, where the thinnest spot is (a hinge sits at a facet's edge,
+    not at its centroid). Walls thicker than ``search_mm`` are reported as such.
+    """
+    from scipy.spatial import cKDTree
+
+    tri = np.asarray(mesh.triangles, dtype=np.float64)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area2 = np.linalg.norm(n, axis=1)
+    ok = area2 > 1e-12
+    n[ok] /= area2[ok, None]
+    cen = tri.mean(axis=1)
+    spacing = 0.5 * search_mm
+    proxies, owner = _barycentric_points(tri, spacing)
+    near = cKDTree(cen).query_ball_tree(cKDTree(proxies), search_mm + spacing)
+    lens = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(near))
+    none = {
+        "thinnest_mm": float("inf"),
+        "at": None,
+        "rays": int(ok.sum()),
+        "searched_mm": search_mm,
+    }
+    if not lens.sum():
+        return none
+    src = np.repeat(np.arange(len(tri)), lens)
+    dst = owner[np.fromiter((q for x in near for q in x), dtype=np.int64, count=int(lens.sum()))]
+    pair = np.unique(src * len(tri) + dst)
+    src, dst = pair // len(tri), pair % len(tri)
+    keep = ok[src] & ok[dst] & (np.einsum("ij,ij->i", n[src], n[dst]) < -opposite)
+    src, dst = src[keep], dst[keep]
+    t = _exit_distance(cen[src], -n[src], tri[dst])
+    if not np.isfinite(t).any() or t.min() > search_mm:
+        return none
+    # refine where it matters: the facets within 1.5x of the thinnest centroid wall
+    thin = np.unique(src[t <= min(search_mm, 1.5 * t.min())])
+    # the second pass: dense origins on the thin facets, each against its facet's candidates
+    pts, own = _barycentric_points(tri[thin], fine_mm)
+    own = thin[own]
+    order = np.argsort(src, kind="stable")
+    src_s, dst_s = src[order], dst[order]
+    first = np.searchsorted(src_s, own)
+    count = np.searchsorted(src_s, own, side="right") - first
+    rep = np.repeat(np.arange(len(own)), count)
+    idx = np.repeat(first, count) + (
+        np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count)
+    )
+    t2 = _exit_distance(pts[rep], -n[own[rep]], tri[dst_s[idx]])
+    i = int(np.argmin(t2))
+    if not np.isfinite(t2[i]):
+        return none
+    return {
+        "thinnest_mm": float(t2[i]),
+        "at": [float(x) for x in pts[rep[i]]],
+        "rays": int(ok.sum()) + len(pts),
+        "searched_mm": search_mm,
+    }
+
+
+def check_file(mesh, printer: PrinterProfile) -> Printability:
+    """The verdict for any mesh about to be printed (ours or not): the mesh checks plus the
+    thinnest wall measured on the mesh against the profile's ligament limits."""
+    stats = mesh_stats(mesh)
+    errors, warnings, checks = check_mesh(stats, printer)
+    wall = thinnest_wall(mesh)
+    w = wall["thinnest_mm"]
+    if w < printer.ligament_error:
+        errors.append(
+            f"the thinnest wall measured on the mesh is {w:.3f} mm, below the "
+            f"printer's minimum {printer.ligament_error:g} mm"
+        )
+    elif w < printer.ligament_warning:
+        warnings.append(
+            f"the thinnest wall measured on the mesh is {w:.3f} mm, below the "
+            f"recommended {printer.ligament_warning:g} mm"
+        )
+    checks.update(thinnest_wall_mm=w, thinnest_wall_at=wall["at"], mesh=stats.to_dict())
+    return Printability(printer.name, tuple(errors), tuple(warnings), checks)

@@ -192,7 +192,12 @@ def geometry_tradeoff_png(points: list[dict], resolution_mm: float, default_tol:
             rows.sort(key=lambda r: r["tolerance_mm"])
             x = [max(r[metric], 1e-6) for r in rows]
             y = [r["seconds"] * 1e3 for r in rows]
-            a.plot(x, y, marks.get(strat, "o-"), ms=4, label=f"{strat}, {layers} layers")
+            style = (
+                marks.get(strat, "o-")
+                if metric == "max_deviation_mm"
+                else marks.get(strat, "o-")[0]
+            )  # the ligament error is not monotonic: points only
+            a.plot(x, y, style, ms=4, label=f"{strat}, {layers} layers")
             for r, xx, yy in zip(rows, x, y, strict=True):
                 if r["tolerance_mm"] == default_tol and strat == "symmetric":
                     a.plot(xx, yy, "r*", ms=14, zorder=5)
@@ -219,31 +224,26 @@ def model_pareto_png(res: dict) -> bytes:
     a = ax[0, 0]
     for r in res["methods"]:
         x = max(r["max_force_rel_error"], 1e-16)
-        a.plot(x, r["seconds_per_solve"], "o", ms=7)
-        a.annotate(
-            f"{r['name']} ({r['success_rate']:.0%})",
-            (x, r["seconds_per_solve"]),
-            fontsize=7,
-            xytext=(4, 4),
-            textcoords="offset points",
+        a.plot(
+            x,
+            r["seconds_per_solve"],
+            "o",
+            ms=8,
+            label=f"{r['name']} ({r['success_rate']:.0%} within 1e-6)",
         )
     a.axvline(1e-6, color="k", ls="--", lw=1)
-    a.text(1e-6, 0.02, " 1e-6 goal", transform=a.get_xaxis_transform(), fontsize=7)
     a.set(
         xscale="log",
         yscale="log",
-        xlabel="largest force error over the sweep (relative)",
+        xlabel="largest force error over the sweep (relative; 1e-16 = the reference)",
         ylabel="seconds per solve",
-        title="fixed-gap G_n/G_s sweep: every method (success rate)",
+        title="fixed-gap G_n/G_s sweep, every method",
     )
+    a.legend(fontsize=7, loc="center left")
     a.grid(True, which="both", alpha=0.3)
     b = ax[0, 1]
     for f in res["formulas"]:
-        x = max(f["abs_error"], 1e-16)
-        b.plot(x, f["seconds"], "s", ms=7)
-        b.annotate(
-            f["name"], (x, f["seconds"]), fontsize=7, xytext=(4, 4), textcoords="offset points"
-        )
+        b.plot(max(f["abs_error"], 1e-16), f["seconds"], "s", ms=8, label=f["name"])
     b.set(
         xscale="log",
         yscale="log",
@@ -251,5 +251,6 @@ def model_pareto_png(res: dict) -> bytes:
         ylabel="seconds per evaluation",
         title="the analytic tier",
     )
+    b.legend(fontsize=7, loc="upper right")
     b.grid(True, which="both", alpha=0.3)
     return _png(fig)
