@@ -384,6 +384,7 @@ def model_methods(quick: bool = False) -> dict:
             "seconds": t_exact,
             "abs_error": 0.0,
         },
+        _screen_tier(p),
     ]
     nm, ch = by["nelder-mead"], by["chain"]
     speedup = nm["sweep_seconds"] / ch["sweep_seconds"]  # the same sweep, side by side

@@ -168,10 +168,6 @@ def _fail(exc: BaseException) -> None:
     raise typer.Exit(getattr(exc, "exit_code", 1))
 
 
-def _fmt(x, nd=3):
-    return f"{x:.{nd}f}" if isinstance(x, float) else str(x)
-
-
 def _summary(result, files, timings) -> str:
     d, s, p = result.design, result.stats, result.printability
     lo, li = d.ligaments_outer, d.ligaments_inner
@@ -208,8 +204,7 @@ def _summary(result, files, timings) -> str:
     rows += [("  warning", w) for w in p.warnings] + [("  error", e) for e in p.errors]
     rows.append(("timings", ", ".join(f"{k} {v * 1000:.0f} ms" for k, v in timings.items())))
     rows += [("wrote", f) for f in files]
-    width = max(len(k) for k, _ in rows)
-    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
+    return _table(rows)
 
 
 @app.command()
