@@ -123,6 +123,38 @@ def model_from_options(
         raise ParameterError(names.get(exc.name, exc.name), exc.value, exc.expected) from exc
 
 
+DESIGN_OPTS = (
+    "layers",
+    "a",
+    "b",
+    "c",
+    "min_beam",
+    "pores",
+    "r_outer",
+    "r_inner",
+    "pitch_z",
+    "clamp_height",
+    "no_clamps",
+    "tolerance",
+)
+MODEL_OPTS = ("k", "kb", "alpha", "arm_radius", "youngs")
+
+
+def _design_and_model(opts: dict):
+    """The design, the model's constants and the template's metadata a command's options
+    describe (the method checked too, where the command has one)."""
+    from .io.templates import load_template
+    from .model import METHODS
+
+    if "method" in opts and opts["method"] not in METHODS:
+        raise ParameterError("--method", opts["method"], "one of " + ", ".join(METHODS))
+    template = opts["template"]
+    design = design_from_options(template, **{k: opts[k] for k in DESIGN_OPTS})
+    _, meta, model = load_template(template) if template else ({}, {}, {})
+    params = model_from_options(design, template_model=model, **{k: opts[k] for k in MODEL_OPTS})
+    return design, params, meta
+
+
 def _version(value: bool):
     if value:
         from . import __version__
@@ -235,6 +267,7 @@ def build(
     printer: Annotated[str, typer.Option(help="Printer profile NAME or PATH.")] = "form2-elastic",
 ):
     """Carve the part, check it will print, and write STL, 3MF, JSON and a PNG."""
+    opts = dict(locals())
     t_start = time.perf_counter()
     try:
         from .api import build as api_build
@@ -243,21 +276,7 @@ def build(
         from .io.report import build_report, json_bytes
         from .io.templates import load_printer, load_template
 
-        design = design_from_options(
-            template,
-            layers=layers,
-            a=a,
-            b=b,
-            c=c,
-            min_beam=min_beam,
-            pores=pores,
-            r_outer=r_outer,
-            r_inner=r_inner,
-            pitch_z=pitch_z,
-            clamp_height=clamp_height,
-            no_clamps=no_clamps,
-            tolerance=tolerance,
-        )
+        design = design_from_options(template, **{k: opts[k] for k in DESIGN_OPTS})
         if name is None:
             name = load_template(template)[1].get("name", "part") if template else "part"
         _check_name(name)
@@ -371,27 +390,12 @@ def predict(
     json_out: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ):
     """Predict delta_b, delta_c, the twist law and G_n, G_s over pre-compression (no mesh)."""
+    opts = dict(locals())
     try:
-        pr = _predict_for(
-            template,
-            dict(
-                layers=layers,
-                a=a,
-                b=b,
-                c=c,
-                min_beam=min_beam,
-                pores=pores,
-                r_outer=r_outer,
-                r_inner=r_inner,
-                pitch_z=pitch_z,
-                clamp_height=clamp_height,
-                no_clamps=no_clamps,
-                tolerance=tolerance,
-            ),
-            dict(k=k, kb=kb, alpha=alpha, arm_radius=arm_radius, youngs=youngs),
-            delta,
-            method,
-        )
+        from .model import predict as model_predict
+
+        _, params, _ = _design_and_model(opts)
+        pr = model_predict(params, parse_deltas(delta), method=method).to_dict()
     except MetagenError as exc:
         _fail(exc)
     if json_out:
@@ -407,19 +411,6 @@ def predict(
                 for m in pr["moduli"][:: max(1, len(pr["moduli"]) // 10)]
             )
         )
-
-
-def _predict_for(template, design_opts, model_opts, delta, method) -> dict:
-    from .io.templates import load_template
-    from .model import METHODS
-    from .model import predict as model_predict
-
-    if method not in METHODS:
-        raise ParameterError("--method", method, "one of " + ", ".join(METHODS))
-    design = design_from_options(template, **design_opts)
-    tm = load_template(template)[2] if template else {}
-    params = model_from_options(design, template_model=tm, **model_opts)
-    return model_predict(params, parse_deltas(delta), method=method).to_dict()
 
 
 @app.command("test")
@@ -448,40 +439,13 @@ def test_harness(
     out: Annotated[Path, typer.Option(help="Output folder.")] = Path("out"),
 ):
     """Run the paper's rheometer experiments on the model: CSV and PNG into OUT/NAME/."""
+    opts = dict(locals())
     try:
         from . import harness
-        from .io.templates import load_template
-        from .model import METHODS
 
-        if method not in METHODS:
-            raise ParameterError("--method", method, "one of " + ", ".join(METHODS))
-        design = design_from_options(
-            template,
-            layers=layers,
-            a=a,
-            b=b,
-            c=c,
-            min_beam=min_beam,
-            pores=pores,
-            r_outer=r_outer,
-            r_inner=r_inner,
-            pitch_z=pitch_z,
-            clamp_height=clamp_height,
-            no_clamps=no_clamps,
-            tolerance=tolerance,
-        )
-        meta = load_template(template) if template else ({}, {}, {})
-        name = name or meta[1].get("name", "part")
+        _, params, meta = _design_and_model(opts)
+        name = name or meta.get("name", "part")
         _check_name(name)
-        params = model_from_options(
-            design,
-            k=k,
-            kb=kb,
-            alpha=alpha,
-            arm_radius=arm_radius,
-            youngs=youngs,
-            template_model=meta[2],
-        )
         stages = {"fixed gap": 0, "fixed load": 0, "large torsion": 0}
         with typer.progressbar(length=100, label="experiments", file=sys.stderr) as bar:
             done = [0]

@@ -38,7 +38,9 @@ def resolve(name_or_path: str, folder: Path = TEMPLATE_DIR) -> Path:
     """A template by name (``paper``), file name (``paper.toml``) or path."""
     p = Path(name_or_path)
     candidates = [p] if p.suffix == ".toml" else []
-    candidates += [folder / f"{p.name}.toml", folder / p.name]
+    # the repository's templates/ (an editable install), then one in the working folder
+    for base in (folder, Path.cwd() / folder.relative_to(TEMPLATE_DIR.parent)):
+        candidates += [base / f"{p.name}.toml", base / p.name]
     for c in candidates:
         if c.is_file():
             return c
