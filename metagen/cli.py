@@ -307,8 +307,16 @@ def build(
             t0 = time.perf_counter()
             from .model import params_from_design
             from .model import predict as model_predict
+            from .model.params import BUILD_PREDICTS_UP_TO
 
-            prediction = model_predict(params_from_design(design)).to_dict()
+            if design.layers <= BUILD_PREDICTS_UP_TO:
+                prediction = model_predict(params_from_design(design)).to_dict()
+            else:
+                prediction = {
+                    "skipped": f"{design.layers} layers: the model's solves grow as "
+                    f"layers^3, so build runs it up to {BUILD_PREDICTS_UP_TO}; "
+                    "run metagen predict with the same options for it"
+                }
             timings["prediction"] = time.perf_counter() - t0
             if png is not None:
                 blobs[out_dir / f"{name}.png"], timings["png"] = png.result()
@@ -321,7 +329,10 @@ def build(
     except MetagenError as exc:
         _fail(exc)
     typer.echo(_summary(result, files, timings))
-    typer.echo(_table(_prediction_lines(prediction)))
+    if "skipped" in prediction:
+        typer.echo(_table([("model", "skipped: " + prediction["skipped"])]))
+    else:
+        typer.echo(_table(_prediction_lines(prediction)))
 
 
 def _prediction_lines(pr: dict) -> list[tuple[str, str]]:

@@ -174,3 +174,23 @@ def test_virtual_harness_writes_every_experiment(tmp_path):
     )
     head = (tmp_path / "part" / "fixed_gap.csv").read_text().splitlines()[0]
     assert "G_n_over_Y" in head and "converged" in head and "residual_N_m" in head
+
+
+def test_build_skips_the_model_for_very_tall_parts_and_says_so(tmp_path):
+    res = run(
+        "build",
+        "--layers",
+        70,
+        "--force",
+        "--no-png",
+        "--format",
+        "stl",
+        "--tolerance",
+        0.3,
+        "--out",
+        tmp_path,
+    )
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "part.json").read_text())
+    assert "skipped" in rep["prediction"] and "metagen predict" in rep["prediction"]["skipped"]
+    assert rep["printability"]["verdict"] == "error"  # 70 layers do not fit the Form 2

@@ -222,3 +222,11 @@ def test_mapping_moves_the_onsets_sensibly():
     assert params_from_design(Design(c=4.69)).source["extrapolation"] == []
     circ = params_from_design(Design(a=0.0, b=0.0))
     assert circ.theta_c > base.theta_c  # a round pore closes later
+
+
+def test_the_model_refuses_columns_it_cannot_solve_in_bounded_time():
+    with pytest.raises(ParameterError) as err:
+        ModelParams(l=201)
+    assert err.value.name == "layers"
+    tall = predict(replace(ModelParams(), l=20), [0.05, 0.13])  # beyond 12 beams: few seeds
+    assert tall.all_converged

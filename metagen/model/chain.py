@@ -107,10 +107,22 @@ def uniform_state(p: ModelParams, delta, signs) -> tuple[np.ndarray, np.ndarray,
     return theta, np.repeat(e[:, None], p.l, axis=1), P
 
 
-def seed_patterns(l: int) -> np.ndarray:
-    """Sign patterns covering every branch combination: m beams +, l - m beams -
-    (all + first, so of mirror-image minima the positive twist is kept)."""
-    return np.array([[1.0] * m + [-1.0] * (l - m) for m in range(l, -1, -1)])
+ALL_PATTERNS_UP_TO = 12  # beyond this many beams, only the counts that can be lowest
+
+
+def seed_patterns(l: int, m_wanted=()) -> np.ndarray:
+    """Sign patterns of the branch combinations: m beams +, l - m beams - (all + first, so
+    of mirror-image minima the positive twist is kept). Every m up to 12 beams; beyond, the
+    all-one-way ones, the balanced ones (the clamped minimum) and those near ``m_wanted``
+    (the counts a held shear asks for), so the seeds stay few however tall the column."""
+    if l <= ALL_PATTERNS_UP_TO:
+        ms = range(l, -1, -1)
+    else:
+        want = {l, 0, l // 2, (l + 1) // 2}
+        for m in m_wanted:
+            want |= {int(np.clip(m + k, 0, l)) for k in (-1, 0, 1)}
+        ms = sorted(want, reverse=True)
+    return np.array([[1.0] * m + [-1.0] * (l - m) for m in ms])
 
 
 def global_minimum(p: ModelParams, loading: Loading, delta_guess, *, tol=1e-13) -> State:
@@ -121,8 +133,12 @@ def global_minimum(p: ModelParams, loading: Loading, delta_guess, *, tol=1e-13) 
     where it is stable and lowest.
     """
     B, l = loading.size, p.l
-    pats = seed_patterns(l)
     mag, e, P = uniform_state(p, delta_guess, np.ones((B, l)))
+    # a held travel X asks for about m = l (1 + gamma / ((1 + e) sin th)) / 2 beams tilted +
+    tilt = np.maximum(np.abs(mag[:, 0]), 1e-6)
+    gam = loading.travel / p.h0 if loading.hold_travel else np.zeros(B)
+    m_want = np.unique(np.round(0.5 * l * (1.0 + gam / ((1.0 + e[:, 0]) * np.sin(tilt)))))
+    pats = seed_patterns(l, m_want[np.isfinite(m_want)].astype(int))
     theta_list = [mag * pat for pat in pats]
     e_list, P_list = [e] * len(pats), [P] * len(pats)
     d = np.atleast_1d(np.asarray(delta_guess, float))

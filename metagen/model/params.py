@@ -25,6 +25,8 @@ from ..errors import ParameterError
 from ..shape import hinge_gaps, s_of_u
 
 MM = 1e-3
+MAX_MODEL_LAYERS = 200  # the dense KKT solves grow as l^3: ~2.4 s at 64 layers, ~35 s at 200
+BUILD_PREDICTS_UP_TO = 64  # metagen build runs the model itself up to this many layers
 PAPER_K = 1331.0  # N/m, from the paper's pre-buckling compression
 PAPER_KB = 8.4e-4  # N m, calibrated to delta_b = 0.012
 PAPER_ALPHA = 0.54  # rad
@@ -61,6 +63,13 @@ class ModelParams:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ParameterError(name, v, "a positive integer")
+        if self.l > MAX_MODEL_LAYERS:
+            raise ParameterError(
+                "layers",
+                self.l,
+                f"at most {MAX_MODEL_LAYERS} for the model",
+                "Its solves grow as layers^3 (about 35 s at 200).",
+            )
         _positive("k", self.k, "N/m")
         _positive("kb", self.kb, "N m")
         _positive("arm_radius", self.r, "m")
