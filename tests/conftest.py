@@ -11,7 +11,8 @@ from metagen.design import Design  # noqa: E402
 try:
     from hypothesis import settings
 
-    settings.register_profile("ci", max_examples=12, deadline=None)
+    # CI draws the same examples every run (no flaky reds); "long" explores afresh
+    settings.register_profile("ci", max_examples=12, deadline=None, derandomize=True)
     settings.register_profile("long", max_examples=500, deadline=None)
     settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 except ImportError:  # hypothesis is a test extra
