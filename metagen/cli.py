@@ -365,7 +365,8 @@ def _prediction_lines(pr: dict) -> list[tuple[str, str]]:
             "solver",
             f"{'converged' if sv['converged'] else 'NOT converged'}, "
             f"max residual {sv['max_residual_N_m']:.1e} N m, "
-            f"{sv['snaps']} snaps followed",
+            f"{sv['stability_losses']} losses of stability followed (largest tilt jump "
+            f"{sv['largest_tilt_jump_at_a_loss_rad']:.3f} rad)",
         )
     )
     return rows
@@ -483,8 +484,16 @@ def test_harness(
         (
             "large torsion",
             f"{summ['large_torsion_normal_force_peaks_loading']} normal-force "
-            f"peaks on loading (+ and -), snaps at phi = "
-            + ", ".join(f"{x:.2f}" for x in summ["large_torsion_snap_phi_rad"]),
+            f"peaks on loading (+ and -); beams pass the vertical at phi = "
+            + ", ".join(f"{x:.2f}" for x in summ["large_torsion_flip_phi_rad"]),
+        ),
+        (
+            "",
+            "stability lost at phi = "
+            + ", ".join(f"{x:.2f}" for x in summ["large_torsion_snap_phi_rad"])
+            + f"; largest tilt jump there {summ['large_torsion_largest_jump_rad']:.3f} rad "
+            f"(a step moves tilts by {summ['large_torsion_median_step_rad']:.3f}): "
+            + ("a snap" if summ["large_torsion_snaps"] else "no snap, the path is continuous"),
         ),
         ("solver", "all converged" if summ["all_converged"] else "NOT all converged"),
     ]
@@ -547,7 +556,12 @@ def check(
                 " x ".join(f"{e:.2f}" for e in m["extent"]) + " mm, "
                 f"{m['volume_mm3'] / 1000:.2f} mL resin",
             ),
-            ("thinnest wall", f"{c['thinnest_wall_mm']:.3f} mm (measured on the mesh)"),
+            (
+                "thinnest wall",
+                f"{c['thinnest_wall_mm']:.3f} mm (measured on the mesh)"
+                if c["thinnest_wall_mm"] < float("inf")
+                else "none under 1 mm (measured on the mesh)",
+            ),
             ("verdict", f"{verdict.verdict} on {verdict.printer}"),
         ]
         rows += [("  error", e) for e in verdict.errors]

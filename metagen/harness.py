@@ -21,6 +21,7 @@ from .model import experiments as X
 from .model.params import ModelParams
 from .model.predict import DEFAULT_DELTAS
 
+SNAP_FACTOR = 10.0  # a tilt jump this many times a typical step's change is a snap proper
 EXPERIMENTS = ("compression", "fixed_gap", "fixed_load", "large_torsion")
 
 
@@ -191,12 +192,14 @@ def tables(data: dict) -> dict[str, list[dict]]:
             "F_s_N": Fs,
             "G_n_over_Y": gn,
             "G_s_over_Y": gs,
-            "snapped": bool(sn),
+            "lost_stability": bool(sn),
+            "beam_passed_vertical": bool(fl),
+            "tilt_jump_rad": jp,
             "converged": bool(ok),
             "residual_N_m": r,
             **{f"theta_{j + 1}_rad": t for j, t in enumerate(th)},
         }
-        for k, (ph, F, Fs, gn, gs, sn, ok, r, th) in enumerate(
+        for k, (ph, F, Fs, gn, gs, sn, fl, jp, ok, r, th) in enumerate(
             zip(
                 b["phi"],
                 b["F"],
@@ -204,6 +207,8 @@ def tables(data: dict) -> dict[str, list[dict]]:
                 b["G_n"],
                 b["G_s"],
                 b["snapped"],
+                b["flipped"],
+                b["jump"],
                 b["converged"],
                 b["residual"],
                 b["theta"],
@@ -264,11 +269,17 @@ def summary(data: dict) -> dict:
     q = n // 4
     load_idx = [i for i in peaks if i <= q or 2 * q <= i <= 3 * q]
     snaps = np.flatnonzero(b["snapped"])
+    step = float(np.median(b["jump"][1:]))
+    largest = float(b["jump"][snaps].max()) if len(snaps) else 0.0
     return {
         "twist_coefficient": data["compression"]["A"],
         "large_torsion_normal_force_peaks_loading": len(load_idx),
         "large_torsion_peak_phi_rad": [float(phi[i]) for i in load_idx],
         "large_torsion_snap_phi_rad": [float(phi[i]) for i in snaps],
+        "large_torsion_flip_phi_rad": [float(phi[i]) for i in np.flatnonzero(b["flipped"])],
+        "large_torsion_largest_jump_rad": largest,
+        "large_torsion_median_step_rad": step,
+        "large_torsion_snaps": bool(largest > SNAP_FACTOR * step),
         "large_torsion_min_F_s_N": float(np.min(b["Fs"][: q + 1])),
         "all_converged": bool(all(np.all(data[k]["converged"]) for k in EXPERIMENTS)),
     }

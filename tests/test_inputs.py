@@ -177,7 +177,10 @@ def test_same_inputs_give_identical_files(tmp_path):
     for ext in ("stl", "3mf", "png"):
         assert (a / f"part.{ext}").read_bytes() == (b / f"part.{ext}").read_bytes()
     ja, jb = (json.loads((d / "part.json").read_text()) for d in (a, b))
+    from metagen.io.report import VOLATILE_KEYS
+
     for j in (ja, jb):
-        j.pop("timings_s")  # the one volatile field (documented)
+        for key in VOLATILE_KEYS:  # the documented volatile fields
+            j.pop(key)
         j["files"] = [os.path.basename(f) for f in j["files"]]
     assert ja == jb

@@ -1,6 +1,5 @@
 import json
 import zipfile
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -123,4 +122,4 @@ def test_report_json_is_clean(paper_build):
 
     rep = json.loads(json_bytes(build_report(paper_build, "p", [], {"geometry": 0.1})))
     assert rep["mesh"]["genus"] == 49
-    assert Path(__file__).exists()
+    assert rep["derived"]["ligaments_inner"]["circumferential_hinge"] > 0

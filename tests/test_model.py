@@ -151,18 +151,33 @@ def test_fixed_load_and_fixed_gap_coincide_away_from_the_transition(p):
     assert np.allclose(load["G_n_over_Y"], gap.G_n_over_Y, rtol=0.05, atol=2e-4)
 
 
-def test_large_torsion_snaps_and_peaks(p):
-    big = X.large_torsion(p, 0.13, phi_max=3.0, steps=60)
+def test_large_torsion_peaks_without_a_snap(p):
+    big = X.large_torsion(p, 0.13, phi_max=3.0, steps=100)
     phi, F = big["phi"], big["F"]
     q = len(phi) // 4
     loading = np.r_[0 : q + 1, 2 * q : 3 * q + 1]
     peaks = [i for i in loading[1:-1] if F[i] > F[i - 1] and F[i] >= F[i + 1]]
     assert len(peaks) == 4  # l = 4: one normal-force peak per beam that flips
-    snaps = phi[big["snapped"]]
-    assert len(snaps) == 8  # two beams flip each way, loading and unloading
-    assert all(min(abs(abs(s) - 0.48), abs(abs(s) - 1.44)) < 0.06 for s in snaps)
-    assert np.min(big["Fs"][: q + 1]) < 0  # shear force turns negative after a snap
+    flips = phi[big["flipped"]]
+    assert len(flips) == 8  # two beams pass the vertical each way, loading and unloading
+    assert all(min(abs(abs(s) - 0.48), abs(abs(s) - 1.44)) < 0.06 for s in flips)
+    # the shear force falls (and turns negative) although nothing snaps: the path is
+    # continuous, even where the continued state loses stability (pairs of beams split)
+    assert np.min(big["Fs"][: q + 1]) < -0.5
+    assert big["path"].snapped.any()
+    assert big["jump"].max() < 2.0 * np.median(big["jump"][1:])
     assert big["path"].all_converged and big["path"].stable.all()
+
+
+def test_a_round_pore_snaps_with_hysteresis():
+    circ = params_from_design(Design(a=0.0, b=0.0))
+    big = X.large_torsion(circ, 0.13, phi_max=2.0, steps=200)
+    phi, jump, snapped = big["phi"], big["jump"], big["snapped"]
+    assert jump[snapped].max() > 50 * np.median(jump[1:])  # a jump of the tilts: a snap
+    q = len(phi) // 4
+    load = phi[[i for i in np.flatnonzero(snapped) if 0 < i <= q]]
+    unload = phi[[i for i in np.flatnonzero(snapped) if q < i <= 2 * q]]
+    assert unload.min() < load.min() - 0.05  # it snaps back later: hysteresis
 
 
 def test_global_minimum_is_stable_where_the_continued_state_snaps(p):

@@ -76,24 +76,31 @@ def test_across_the_kink_force_is_the_derivative_of_energy():
 
 
 # ------------------------------------------------------------------ snaps of large torsion
-def test_snaps_land_on_a_stable_branch_and_loading_matches_unloading():
+def test_losses_of_stability_land_on_a_stable_branch_and_flips_are_reversible():
     big = X.large_torsion(P, 0.13, phi_max=2.0, steps=200)
     path, phi = big["path"], big["phi"]
     assert path.all_converged and path.stable.all()
-    snaps = np.flatnonzero(big["snapped"])
     q = len(phi) // 4
-    load = phi[[i for i in snaps if i <= q]]
-    unload = phi[[i for i in snaps if q < i <= 2 * q]]
+    flips = np.flatnonzero(big["flipped"])
+    load = phi[[i for i in flips if i <= q]]
+    unload = phi[[i for i in flips if q < i <= 2 * q]]
     assert len(load) == 2 and len(unload) == 2
-    # the model's finding: no measurable hysteresis, each reverse snap within two steps
+    # the model's finding: the beams pass the vertical at the same torsion both ways
     step = phi[1] - phi[0]
     assert np.abs(np.sort(load) - np.sort(unload)).max() <= 2 * step + 1e-12
-    # each snap releases energy: the continued state there was unstable
-    for i in snaps[:2]:
+    # where stability was lost, Newton continued from the state before lands on an
+    # unstable state, and the state the path took instead is stable and no higher
+    for i in np.flatnonzero(big["snapped"])[:3]:
         ld = Loading.gap(P, [0.13], phi[i] * P.mean_radius / P.h0)
-        prev = newton(P, ld, path.theta[i - 1], None, None, None)
-        cont = newton(P, ld, path.theta[i - 1], prev.e, prev.P, prev.S)
-        assert not cont.stable[0] or cont.energy[0] >= energy(P, path.theta[i], cont.e)[0] - 1e-9
+        before = newton(
+            P, Loading.gap(P, [0.13], phi[i - 1] * P.mean_radius / P.h0), path.theta[i - 1]
+        )
+        cont = newton(P, ld, before.theta, before.e, before.P, before.S)
+        taken = newton(P, ld, path.theta[i])
+        assert taken.stable[0] and np.allclose(taken.theta, path.theta[i], atol=1e-9)
+        assert not cont.stable[0]
+        if cont.converged[0]:
+            assert taken.energy[0] <= cont.energy[0] + 1e-12
 
 
 def test_newton_without_release_follows_the_unstable_branch_and_says_so():

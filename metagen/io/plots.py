@@ -151,7 +151,9 @@ def large_torsion_png(data: dict) -> bytes:
         a.plot(phi[s], data["F"][s], "k", ls=ls, lw=1)
         b.plot(phi[s], data["Fs"][s], "tab:orange", ls=ls, lw=1)
     sn = np.flatnonzero(data["snapped"])
-    a.plot(phi[sn], data["F"][sn], "rv", ms=5, label="snap")
+    fl = np.flatnonzero(data["flipped"])
+    a.plot(phi[fl], data["F"][fl], "bo", ms=4, mfc="none", label="a beam passes the vertical")
+    a.plot(phi[sn], data["F"][sn], "rv", ms=5, label="stability lost")
     a.set(
         xlabel=r"$\phi$ (rad)",
         ylabel=r"$F + F_n$ (N, black)",
@@ -168,7 +170,8 @@ def large_torsion_png(data: dict) -> bytes:
     a2.set(
         xlabel=r"$\phi$ (rad)",
         ylabel=r"$G_n / Y$ (black)",
-        title="moduli from the derivatives (cf. Fig. 4e; points next to snaps omitted)",
+        title="moduli from the derivatives (cf. Fig. 4e; points beside losses of stability "
+        "omitted)",
     )
     b2.set_ylabel(r"$G_s / Y$ (orange)")
     return _png(fig)

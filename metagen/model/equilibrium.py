@@ -322,15 +322,8 @@ def reduced_energy(p: ModelParams, ld: Loading, theta, want_grad=True):
     M = np.array(rows)
     G = M @ M.T
     cv = np.array(short)
-    if len(rows) == 2:  # the 2 x 2 solve by hand: this runs in every descent step
-        det = G[0, 0] * G[1, 1] - G[0, 1] * G[1, 0]
-        if abs(det) > 1e-12 * (G[0, 0] * G[1, 1] + 1e-300):
-            w = (
-                np.array([G[1, 1] * cv[0] - G[0, 1] * cv[1], G[0, 0] * cv[1] - G[1, 0] * cv[0]])
-                / det
-            )
-        else:  # parallel beams: the least-norm answer
-            w = np.linalg.lstsq(G, cv, rcond=None)[0]
+    if len(rows) == 2:  # (near-)parallel beams, which _reduced_gap leaves to here
+        w = np.linalg.lstsq(G, cv, rcond=None)[0]  # the least-norm answer
     else:
         w = cv / G[0, 0]
     ka2 = p.k * p.a0**2

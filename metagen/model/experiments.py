@@ -10,14 +10,14 @@ F_n = G_n J (phi / h)^2 and F_s = G_s J phi / (R h), h = h0 (1 - delta).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from .chain import delta_b
 from .equilibrium import Loading, State, lengths
 from .params import ModelParams
-from .solve import solve
+from .solve import continue_from, solve
 
 PHI_FIT_MAX = 0.2  # rad: the paper fits below this torsion
 LOAD_RTOL = 1e-8  # fixed load: relative force error at which the gap counts as found
@@ -34,24 +34,50 @@ class Path:
     converged: np.ndarray
     residual: np.ndarray
     stable: np.ndarray
-    snapped: np.ndarray  # where the state jumped to another branch on this step
+    snapped: np.ndarray  # where the continued state lost stability and jumped branch
+    flipped: np.ndarray  # where a beam's tilt changed sign (smoothly or by a snap)
 
     @property
     def all_converged(self) -> bool:
         return bool(self.converged.all())
 
+    @property
+    def jump(self) -> np.ndarray:
+        """(K, B): the largest change of any tilt over each step (rad). A loss of stability
+        with a jump no larger than the steps around it is a bifurcation the path crosses
+        continuously; a snap proper jumps by far more."""
+        d = np.abs(np.diff(self.theta, axis=0)).max(axis=2)
+        return np.concatenate([np.zeros((1, d.shape[1])), d])
+
+    def largest_snap(self) -> float:
+        """The largest tilt jump at a step where the path lost stability (0 if none)."""
+        return float(self.jump[self.snapped].max()) if self.snapped.any() else 0.0
+
 
 def follow(
     p: ModelParams, loadings: list[Loading], start: State, method: str = "chain", progress=None
 ) -> Path:
-    """Continuation: each step starts from the previous equilibrium."""
+    """Continuation: each step starts from the previous equilibrium.
+
+    ``snapped`` marks the steps where the continued state lost stability and jumped to
+    another branch (chain only; the other methods never release, and say so through
+    ``stable``); ``flipped`` those where a beam's tilt changed sign, which under a held gap
+    can also happen smoothly, one beam passing through the vertical.
+    """
     rows = []
     st = start
+    none = np.zeros(start.theta.shape[0], bool)
     for k, ld in enumerate(loadings):
-        new = solve(p, ld, method=method, start=st) if k else st
-        jump = np.abs(np.sign(np.round(new.theta, 6)) - np.sign(np.round(st.theta, 6))).sum(1) > 0
+        snap = none
+        if not k:
+            new = st
+        elif method == "chain":
+            new, snap = continue_from(p, ld, st)
+        else:
+            new = solve(p, ld, method=method, start=st)
+        flip = np.abs(np.sign(np.round(new.theta, 6)) - np.sign(np.round(st.theta, 6))).sum(1) > 0
         H, _ = lengths(p, new.theta, new.e)
-        rows.append((new, jump if k else np.zeros(ld.size, bool), 1.0 - H / p.h0))
+        rows.append((new, snap, 1.0 - H / p.h0, flip if k else none))
         st = new
         if progress is not None:
             progress(k + 1, len(loadings))
@@ -65,6 +91,7 @@ def follow(
         residual=stack(lambda r: r[0].residual),
         stable=stack(lambda r: r[0].stable),
         snapped=stack(lambda r: r[1]),
+        flipped=stack(lambda r: r[3]),
     )
 
 
@@ -121,11 +148,6 @@ class Torsion:
     path: Path
     G_n_over_Y: np.ndarray  # (B,) least-squares fits through the origin over phi
     G_s_over_Y: np.ndarray
-    extra: dict = field(default_factory=dict)
-
-    @property
-    def F_n(self) -> np.ndarray:
-        return self.path.F - self.path.F[0]
 
 
 def phi_grid(phi_max: float = PHI_FIT_MAX, steps: int = 21) -> np.ndarray:
@@ -297,5 +319,7 @@ def large_torsion(
         "G_n_over_Y": G_n,
         "G_s_over_Y": G_s,
         "snapped": path.snapped[:, 0],
+        "flipped": path.flipped[:, 0],
+        "jump": path.jump[:, 0],
         "path": path,
     }

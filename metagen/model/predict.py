@@ -26,7 +26,8 @@ ASSUMPTIONS = (
     "theta_c = pi/2 - 2 alpha with stiffness k r^2",
     "phi = (h0 / R) gamma with R the mean radius; forces are n times the column's",
     "fixed gap: clamped at the pre-compression (global minimum at gamma = 0), then phi "
-    "followed from 0 to 0.2 rad by continuation (snaps released by energy descent)",
+    "followed from 0 to 0.2 rad by continuation (where the continued state loses stability, "
+    "it is released by energy descent to the next stable one)",
     "G_n, G_s: least-squares fits through the origin, F_n = c phi^2 and F_s = c phi, "
     "rescaled by h^2 / J and R h / J with h = h0 (1 - delta)",
 )
@@ -49,7 +50,8 @@ class Prediction:
     G_s_limit: np.ndarray
     converged: np.ndarray
     residual: np.ndarray
-    snaps: int
+    stability_losses: int
+    largest_jump_rad: float
     stiffness: dict
 
     @property
@@ -140,7 +142,8 @@ class Prediction:
                 "method": self.method,
                 "converged": self.all_converged,
                 "max_residual_N_m": float(np.max(self.residual)),
-                "snaps": self.snaps,
+                "stability_losses": self.stability_losses,
+                "largest_tilt_jump_at_a_loss_rad": self.largest_jump_rad,
             },
             "stiffness_over_Y": self.stiffness,
         }
@@ -200,7 +203,8 @@ def predict(p: ModelParams, deltas=None, *, method: str = "chain", progress=None
         G_s_limit=gs_lim,
         converged=path.converged.all(axis=0) & path.stable.all(axis=0),
         residual=path.residual.max(axis=0),
-        snaps=int(path.snapped.sum()),
+        stability_losses=int(path.snapped.sum()),
+        largest_jump_rad=path.largest_snap(),
         stiffness=_stiffness(p, db, dc),
     )
 

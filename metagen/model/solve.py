@@ -67,7 +67,7 @@ def _scipy_one(p, ld1: Loading, theta0, method: str):
 
 
 def _scipy(p, ld: Loading, theta0, method: str) -> State:
-    if not (ld.hold_height and ld.hold_travel) and ld.hold_travel:
+    if not ld.hold_height:  # the eliminated energy needs the height held
         raise ValueError(f"{method} supports held gaps (fixed gap, torsion-free) only")
     B, l = np.shape(theta0)
     th, ee, PP, SS, ok = (
@@ -112,11 +112,7 @@ def solve(
             st = global_minimum(p, loading, delta_guess)
             bad = ~st.stable
             return _release(p, loading, st, st, np.flatnonzero(bad)) if bad.any() else st
-        st = newton(p, loading, start.theta, start.e, start.P, start.S)
-        bad = ~st.stable
-        if bad.any():
-            st = _release(p, loading, st, start, np.flatnonzero(bad))
-        return st
+        return continue_from(p, loading, start)[0]
     if start is None:
         d = np.asarray(delta_guess, float)
         theta0 = np.zeros((B, l))
@@ -128,6 +124,17 @@ def solve(
     if method == "newton":
         return newton(p, loading, start.theta, start.e, start.P, start.S)
     return _scipy(p, loading, start.theta, method)
+
+
+def continue_from(p, loading: Loading, start: State):
+    """One continuation step of the chain method: Newton from ``start``; where that lands on
+    an unstable state (or fails) the path has lost its branch and snaps, released by descent.
+    Returns the new state and a mask of the problems that snapped."""
+    st = newton(p, loading, start.theta, start.e, start.P, start.S)
+    snapped = ~st.stable
+    if snapped.any():
+        st = _release(p, loading, st, start, np.flatnonzero(snapped))
+    return st, snapped
 
 
 def _release(p, ld: Loading, st: State, start: State, idx) -> State:
