@@ -6,9 +6,15 @@ modulus), G_s (shear modulus), theta_c (contact tilt). Lengths are in mm unless 
 otherwise.
 """
 
-from importlib.metadata import PackageNotFoundError, version
 
-try:
-    __version__ = version("metagen")
-except PackageNotFoundError:  # running from a source tree without installing
-    __version__ = "0.0.0+unknown"
+def __getattr__(name: str):
+    # the version is read from the installed metadata only when asked for: importlib.metadata
+    # costs ~20 ms, a tenth of a quick command
+    if name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            return version("metagen")
+        except PackageNotFoundError:  # running from a source tree without installing
+            return "0.0.0+unknown"
+    raise AttributeError(f"module 'metagen' has no attribute {name!r}")

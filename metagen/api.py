@@ -13,8 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .design import FORM2_ELASTIC, Design, PrinterProfile, check_fits
-from .errors import MetagenError
+from .errors import MetagenError, ParameterError
 from .printability import MeshStats, Printability, assess, mesh_stats
+
+STRATEGY_NAMES = ("symmetric", "batch", "naive")
 
 
 class PrintabilityError(MetagenError):
@@ -33,7 +35,13 @@ class PrintabilityError(MetagenError):
 
 @dataclass(frozen=True)
 class BuildResult:
-    """A built part: the exported mesh (float32 mm, as written), its checks and timings."""
+    """A built part: the mesh exactly as it is written (float32 mm in the print frame, its
+    vertices welded by position as a slicer reads them), its checks and timings.
+
+    The print frame: the part's base on the build plate at z = 0, its axis along z through
+    x = y = 0. A point of the design frame (pore rows at z = (j + 1/2) pitch_z) sits at
+    ``z + z_offset_mm`` in the file.
+    """
 
     design: Design
     printer: PrinterProfile
@@ -43,6 +51,32 @@ class BuildResult:
     printability: Printability
     timings_s: dict
     strategy: str
+    z_offset_mm: float = 0.0
+
+    def frame(self) -> dict:
+        """The file's coordinate frame, for the report."""
+        return {
+            "origin": "base of the part at z = 0 on the build plate; axis along z at x = y = 0",
+            "z_offset_mm": self.z_offset_mm,
+            "design_frame": "pore rows at z = (j + 1/2) pitch_z, j = -1 .. layers; add "
+            "z_offset_mm for the file's z",
+        }
+
+
+def weld(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merge vertices with identical float32 positions, as every STL reader does (an STL
+    stores each triangle's corners by value): what is checked is then what is printed."""
+    v32 = np.ascontiguousarray(vertices, dtype=np.float32)
+    uniq, inverse = np.unique(v32, axis=0, return_inverse=True)
+    if len(uniq) == len(v32):
+        return v32, faces
+    # keep the first-seen order, so equal inputs give equal bytes whatever the welding
+    first = np.full(len(uniq), len(v32), dtype=np.int64)
+    np.minimum.at(first, inverse.ravel(), np.arange(len(v32)))
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return uniq[order], rank[inverse.ravel()][faces]
 
 
 def build(
@@ -55,19 +89,25 @@ def build(
     """Carve the part, export its mesh to arrays, check it.
 
     Raises ParameterError if it cannot fit the printer and PrintabilityError if it would not
-    print, unless ``force``; GeometryError if the kernel fails.
+    print, unless ``force``; GeometryError if the kernel fails. The ``naive`` strategy (the
+    benchmark's baseline) fails where a pore's equator lies in the plane where the clamps
+    are unioned, as at 2 and 16 layers of the paper's cell: it raises GeometryError there.
     """
     from . import geometry
     from .io.meshfiles import as_trimesh
 
+    if strategy not in STRATEGY_NAMES:
+        raise ParameterError("strategy", strategy, "one of " + ", ".join(STRATEGY_NAMES))
     if not force:
         check_fits(design, printer)
     t0 = time.perf_counter()
     solid = geometry.STRATEGIES[strategy](design)
     t1 = time.perf_counter()
     mesh = solid.to_mesh()
-    vertices = np.asarray(mesh.vert_properties, dtype=np.float32)[:, :3].copy()
-    faces = np.asarray(mesh.tri_verts, dtype=np.int64)
+    placed = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3].copy()
+    z_offset = -float(placed[:, 2].min())  # design.z_bottom to float32 rounding
+    placed[:, 2] += z_offset  # the base exactly on the build plate
+    vertices, faces = weld(placed, np.asarray(mesh.tri_verts, dtype=np.int64))
     t2 = time.perf_counter()
     stats = mesh_stats(as_trimesh(vertices, faces))
     verdict = assess(design, stats, printer)
@@ -75,4 +115,6 @@ def build(
     if verdict.errors and not force:
         raise PrintabilityError(verdict)
     timings = {"geometry": t1 - t0, "mesh": t2 - t1, "checks": t3 - t2}
-    return BuildResult(design, printer, vertices, faces, stats, verdict, timings, strategy)
+    return BuildResult(
+        design, printer, vertices, faces, stats, verdict, timings, strategy, z_offset
+    )

@@ -79,6 +79,38 @@ def geometry_scaling(design: Design, layer_counts=(4, 16, 64), repeats: int = 5)
     return rows
 
 
+def _stage(progress, stage: str, fn):
+    _say(progress, stage)
+    return fn()
+
+
+def check_timing(repeats: int = 5) -> dict:
+    """``metagen check`` of the default part: the check itself (load, mesh statistics, the
+    thinnest wall), median of repeats, and the whole command in a fresh process."""
+    from .api import build
+    from .io.meshfiles import load_mesh, stl_bytes
+    from .printability import check_file
+
+    part = build(Design())
+    with tempfile.TemporaryDirectory() as tmp:
+        path = f"{tmp}/part.stl"
+        with open(path, "wb") as f:
+            f.write(stl_bytes(part.vertices, part.faces))
+        sec, verdict = _median_time(lambda: check_file(load_mesh(path), part.printer), repeats)
+        t0 = time.perf_counter()
+        subprocess.run(
+            [sys.executable, "-m", "metagen.cli", "check", path], capture_output=True, check=False
+        )
+        cli = time.perf_counter() - t0
+    return {
+        "triangles": int(part.stats.triangles),
+        "seconds_median": sec,
+        "command_seconds": cli,
+        "thinnest_wall_mm": verdict.checks["thinnest_wall_mm"],
+        "goal_seconds": 1.0,
+    }
+
+
 def end_to_end(args=("--layers", "4", "--a", "-0.21", "--b", "0.28"), repeats: int = 3) -> dict:
     """``metagen build`` in a fresh interpreter, imports and file writing included."""
     times = []
@@ -162,8 +194,17 @@ def tolerance_sweep(
     return rows
 
 
-def run_geometry(repeats: int = 7, quick: bool = False) -> dict:
+def _say(progress, stage: str) -> None:
+    if progress is not None:
+        progress(stage)
+
+
+def run_geometry(repeats: int = 7, quick: bool = False, progress=None) -> dict:
+    """Every geometry timing; ``progress(stage)`` is told each stage as it starts."""
     design = Design()
+    if quick:
+        repeats = min(repeats, 3)
+    _say(progress, "geometry: strategies")
     strategies = geometry_strategies(design, repeats)
     by = {r["strategy"]: r for r in strategies}
     ratio = by["naive"]["seconds"] / by["symmetric"]["seconds"] if by["naive"]["ok"] else None
@@ -173,19 +214,30 @@ def run_geometry(repeats: int = 7, quick: bool = False) -> dict:
         "strategies": strategies,
         "speedup_vs_naive": ratio,
         "speedup_vs_batch": by["batch"]["seconds"] / by["symmetric"]["seconds"],
-        "scaling": geometry_scaling(design, (4, 16) if quick else (4, 16, 64)),
-        "end_to_end": end_to_end(repeats=1 if quick else 3),
-        "points": [
-            *tolerance_sweep(
-                design, TOLERANCES[:4] if quick else TOLERANCES, repeats=1 if quick else 3
-            ),
-            *tolerance_sweep(
-                replace(design, layers=16),
-                TOLERANCES[:3] if quick else TOLERANCES,
-                strategies=("symmetric", "batch"),
-                repeats=1 if quick else 3,
-            ),
-        ],
+        "scaling": _stage(
+            progress,
+            "geometry: scaling",
+            lambda: geometry_scaling(design, (4, 16) if quick else (4, 16, 64)),
+        ),
+        "end_to_end": _stage(
+            progress, "geometry: build end to end", lambda: end_to_end(repeats=1 if quick else 5)
+        ),
+        "check": _stage(progress, "check: the default part", lambda: check_timing(repeats)),
+        "points": _stage(
+            progress,
+            "geometry: tolerance sweep",
+            lambda: [
+                *tolerance_sweep(
+                    design, TOLERANCES[:4] if quick else TOLERANCES, repeats=1 if quick else 3
+                ),
+                *tolerance_sweep(
+                    replace(design, layers=16),
+                    TOLERANCES[:3] if quick else TOLERANCES,
+                    strategies=("symmetric", "batch"),
+                    repeats=1 if quick else 3,
+                ),
+            ],
+        ),
         "printer_resolution_mm": PRINTER_RESOLUTION_MM,
         "default_tolerance_mm": design.tolerance,
     }
@@ -210,6 +262,13 @@ def format_geometry(res: dict) -> str:
         )
     e = res["end_to_end"]
     lines.append(f"  end to end: {e['command']}: {e['seconds_median']:.2f} s (median)")
+    c = res.get("check")
+    if c:
+        lines.append(
+            f"  check of the default part ({c['triangles']} triangles): "
+            f"{c['seconds_median']:.2f} s (goal {c['goal_seconds']:g} s), the command "
+            f"{c['command_seconds']:.2f} s; thinnest wall {c['thinnest_wall_mm']:.3f} mm"
+        )
     return "\n".join(lines)
 
 
@@ -283,7 +342,7 @@ def _follow(p, method, d, gammas, start):
     return np.array(F), np.array(Fs), np.array(conv), sec, (len(gammas) - 1) * len(d)
 
 
-def model_methods(quick: bool = False) -> dict:
+def model_methods(quick: bool = False, progress=None) -> dict:
     """Every method on the same fixed-gap G_n/G_s sweep and large-torsion path, scored
     against the chain method's states, which are verified against a 30-digit mpmath Newton
     on sample states (the ``reference`` entry)."""
@@ -319,10 +378,14 @@ def model_methods(quick: bool = False) -> dict:
     fscale = np.abs(ref_F).max()
     rows = []
     for m in MODEL_METHODS:
+        _say(progress, f"model: {m}")
         if m == "nelder-mead-penalty":
             pick = [
                 int(np.argmin(np.abs(d - x))) for x in ((0.13,) if quick else (0.05, 0.13, 0.2))
             ]
+            dd, sub = d[pick], pick
+        elif m == "nelder-mead" and quick:  # 50 ms a solve: three pre-compressions
+            pick = [int(np.argmin(np.abs(d - x))) for x in (0.05, 0.13, 0.2)]
             dd, sub = d[pick], pick
         else:
             dd, sub = d, slice(None)
@@ -387,7 +450,8 @@ def model_methods(quick: bool = False) -> dict:
         _screen_tier(p),
     ]
     nm, ch = by["nelder-mead"], by["chain"]
-    speedup = nm["sweep_seconds"] / ch["sweep_seconds"]  # the same sweep, side by side
+    # per solve, on the same problems (in --quick Nelder-Mead runs a subset of the sweep)
+    speedup = nm["seconds_per_solve"] / ch["seconds_per_solve"]
     return {
         "methods": rows,
         "speedup_vs_nelder_mead": speedup,
@@ -443,8 +507,11 @@ def format_model(res: dict) -> str:
     g = res.get("goals")
     if g:
         lines.append(
-            f"  metagen predict end to end {g['predict_seconds']:.2f} s (goal 0.5), "
-            f"metagen test {g['test_seconds']:.2f} s (goal 3)"
+            f"  end to end, median of {g.get('repeats', 3)} fresh processes: metagen predict "
+            f"--json {g['predict_seconds']:.2f} s (goal 0.35), metagen test "
+            f"{g['test_seconds']:.2f} s (goal 2.5); baselines: python -c 'import numpy' "
+            f"{g.get('import_numpy_seconds', float('nan')):.2f} s, metagen --version "
+            f"{g.get('version_seconds', float('nan')):.2f} s"
         )
         lines.append(
             f"  {g['designs']} designs screened in {g['screen_designs_seconds']:.2f} s "
@@ -455,13 +522,13 @@ def format_model(res: dict) -> str:
     return "\n".join(lines)
 
 
-def model_goals() -> dict:
+def model_goals(repeats: int = 5, progress=None) -> dict:
     """The speed goals, measured here: predict and test end to end in fresh processes, and
     1,000 designs' onsets and G_n windows through the API (the analytic tier)."""
     from .design import Design
     from .model.predict import screen, screen_designs
 
-    def cli(*args, repeats=3):
+    def cli(*args, repeats=repeats):
         times = []
         with tempfile.TemporaryDirectory() as tmp:
             for _ in range(repeats):
@@ -492,9 +559,13 @@ def model_goals() -> dict:
     t3 = time.perf_counter()
     screen(params)
     t4 = time.perf_counter()
+    _say(progress, "model: predict and test end to end")
     return {
-        "predict_seconds": cli("predict"),
+        "repeats": repeats,
+        "predict_seconds": cli("predict", "--json"),
         "test_seconds": cli("test"),
+        "import_numpy_seconds": _fresh("import numpy", repeats),
+        "version_seconds": cli("--version"),
         "designs": len(screened),
         "screen_designs_seconds": t2 - t1,
         "screen_designs_seconds_with_construction": t2 - t0,
@@ -502,7 +573,17 @@ def model_goals() -> dict:
     }
 
 
-def run_model(quick: bool = False) -> dict:
-    res = model_methods(quick=quick)
-    res["goals"] = model_goals()
+def _fresh(code: str, repeats: int) -> float:
+    """Median seconds of ``python -c code`` in fresh processes (the floor under any command)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def run_model(quick: bool = False, progress=None) -> dict:
+    res = model_methods(quick=quick, progress=progress)
+    res["goals"] = model_goals(repeats=2 if quick else 5, progress=progress)
     return res

@@ -25,6 +25,7 @@ TOLERANCE_MAX_MM = 0.5
 TOUCH_GAP_MM = 0.05  # pores closer than this at the outer surface count as touching
 S_MIN_FRACTION = 0.01  # s(u) must stay above this fraction of c everywhere
 OUTER_TRIM_MM = 0.05  # how far the void frusta reach beyond the outer wall
+MIN_FEATURE_MM = 0.05  # a clamp or shell wall thinner than this is no solid at all
 PAPER = dict(a=-0.21, b=0.28, c=4.7)
 
 
@@ -81,10 +82,9 @@ class Design:
             "r_inner",
             self.r_inner,
             0.0,
-            self.r_outer,
+            self.r_outer - MIN_FEATURE_MM,
             lo_open=True,
-            hi_open=True,
-            unit=" mm (below r_outer)",
+            unit=f" mm (a shell wall of at least {MIN_FEATURE_MM:g} mm below r_outer)",
         )
         _in_range(
             "pitch_z", _number("pitch_z", self.pitch_z), 0.0, 1000.0, lo_open=True, unit=" mm"
@@ -96,9 +96,8 @@ class Design:
             _in_range(
                 "clamp_height",
                 self.clamp_height,
-                0.0,
+                MIN_FEATURE_MM,
                 1000.0,
-                lo_open=True,
                 unit=" mm (clamps are on)",
             )
         else:

@@ -43,7 +43,14 @@ FORBIDDEN = {
     "model": ("trimesh", "manifold3d", "matplotlib", "typer", "..geometry", "..io", "..cli"),
     "io": ("typer", "..cli"),
     "printability.py": ("typer", "manifold3d", ".geometry", ".model"),
+    "api.py": ("typer", ".cli"),
 }
+
+
+def test_cli_is_a_package_with_a_module_per_command_family():
+    names = {p.stem for p in (PKG / "cli").glob("*.py")}
+    assert {"__init__", "common", "build", "predict", "check", "bench"} <= names
+    assert not (PKG / "cli.py").exists()
 
 
 @pytest.mark.parametrize("room", sorted(FORBIDDEN))
@@ -54,15 +61,19 @@ def test_one_way_doors(room):
                 assert not (imp == bad or imp.startswith(bad + ".")), f"{path.name} imports {imp}"
 
 
+def _in_cli(path: Path) -> bool:
+    return PKG / "cli" in path.parents
+
+
 def test_only_cli_imports_typer():
     for path in PKG.rglob("*.py"):
-        if path.name != "cli.py":
+        if not _in_cli(path):
             assert not any(i.split(".")[0] == "typer" for i in imports_of(path)), path
 
 
 def test_no_print_in_the_library():
     for path in PKG.rglob("*.py"):
-        if path.name == "cli.py":
+        if _in_cli(path):
             continue
         tree = ast.parse(path.read_text())
         calls = [

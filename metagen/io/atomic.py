@@ -53,3 +53,33 @@ def ensure_dir(path: Path) -> Path:
     if not os.access(path, os.W_OK):
         raise ExportError(f"the output folder {path} is not writable")
     return path
+
+
+def write_into(folder: Path, files: dict[str, bytes]) -> list[Path]:
+    """Write every file (name -> bytes) atomically into ``folder``, creating it (and its
+    parents) only now that every file's bytes exist. A failure removes the folders this call
+    created, so nothing is left behind: no partial file, no empty folder."""
+    folder = Path(folder)
+    created = []
+    probe = folder
+    while not probe.exists():
+        created.append(probe)
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    written = []
+    try:
+        ensure_dir(folder)
+        for name, data in files.items():
+            written.append(write_bytes(folder / name, data))
+    except BaseException:
+        if created:  # a folder of ours: nothing in it was there before
+            for p in written:
+                p.unlink(missing_ok=True)
+            for d in created:
+                try:
+                    d.rmdir()
+                except OSError:
+                    break
+        raise
+    return written

@@ -5,8 +5,6 @@ from __future__ import annotations
 import json
 import math
 
-from .. import __version__
-
 VOLATILE_KEYS = ("timings_s",)  # the only fields that differ between identical builds
 
 
@@ -27,6 +25,8 @@ def build_report(
     result, name: str, files: list[str], timings_s: dict, prediction: dict | None = None
 ) -> dict:
     """Everything about a build: design, derived quantities, mesh, verdict, timings."""
+    from .. import __version__
+
     d = result.design
     report = {
         "metagen_version": __version__,
@@ -35,6 +35,7 @@ def build_report(
         "derived": d.derived(),
         "tolerance_mm": d.tolerance,
         "units": "mm",
+        "frame": result.frame(),
         "strategy": result.strategy,
         "mesh": result.stats.to_dict(),
         "printability": result.printability.to_dict(),

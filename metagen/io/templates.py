@@ -34,8 +34,9 @@ BOOL_KEYS = {"clamps"}
 MODEL_KEYS = {"k": "N/m", "kb": "N m", "alpha": "rad", "arm_radius": "mm", "youngs": "MPa"}
 
 
-def resolve(name_or_path: str, folder: Path = TEMPLATE_DIR) -> Path:
-    """A template by name (``paper``), file name (``paper.toml``) or path."""
+def resolve(name_or_path: str, folder: Path = TEMPLATE_DIR, what: str = "template") -> Path:
+    """A template (or, with ``what="printer"``, a printer profile) by name (``paper``), file
+    name (``paper.toml``) or path."""
     p = Path(name_or_path)
     candidates = [p] if p.suffix == ".toml" else []
     # the repository's templates/ (an editable install), then one in the working folder
@@ -45,20 +46,28 @@ def resolve(name_or_path: str, folder: Path = TEMPLATE_DIR) -> Path:
         if c.is_file():
             return c
     known = ", ".join(sorted(x.stem for x in folder.glob("*.toml"))) or "none"
+    flag = "--printer" if what == "printer" else "--template"
     raise ParameterError(
-        "template", name_or_path, f"a template name ({known}) or the path of a .toml file"
+        flag, name_or_path, f"a {what} name ({known}) or the path of a .toml file"
     )
 
 
-def read_toml(path: Path) -> dict:
+def read_toml(path: Path, what: str = "template") -> dict:
     try:
         with open(path, "rb") as f:
             return tomllib.load(f)
     except tomllib.TOMLDecodeError as exc:
-        raise ParameterError(f"template {path}", "(file)", "valid TOML", f"{exc}.") from exc
+        raise ParameterError(f"{what} {path}", "(file)", "valid TOML", f"{exc}.") from exc
+    except UnicodeDecodeError as exc:
+        raise ParameterError(
+            f"{what} {path}",
+            "(file)",
+            "a UTF-8 text file in TOML",
+            f"Byte {exc.start} is not UTF-8 ({exc.reason}).",
+        ) from exc
     except OSError as exc:
         raise ParameterError(
-            f"template {path}", "(file)", "a readable file", exc.strerror or ""
+            f"{what} {path}", "(file)", "a readable file", exc.strerror or ""
         ) from exc
 
 
@@ -103,6 +112,12 @@ def load_template(name_or_path: str) -> tuple[dict, dict, dict]:
         else:
             allowed = ", ".join(sorted([*DESIGN_KEYS, *META_KEYS, "model"]))
             raise ParameterError(f"key {key!r} in {path}", value, f"one of: {allowed}")
+    if "c" in design and "min_beam" in design:
+        raise ParameterError(
+            f"keys 'c' and 'min_beam' in {path}",
+            (design["c"], design["min_beam"]),
+            "only one of them (min_beam determines c)",
+        )
     return design, meta, model
 
 
@@ -125,8 +140,8 @@ def template_design(name_or_path: str, **overrides) -> Design:
 def load_printer(name_or_path: str) -> PrinterProfile:
     """A printer profile TOML: name, build_volume = [x, y, z], layer_height, ligament_error,
     ligament_warning (mm), notes."""
-    path = resolve(name_or_path, PRINTER_DIR)
-    raw = read_toml(path)
+    path = resolve(name_or_path, PRINTER_DIR, what="printer")
+    raw = read_toml(path, what="printer")
     allowed = {
         "name",
         "build_volume",

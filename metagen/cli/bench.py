@@ -1,0 +1,67 @@
+"""``metagen bench``: timings against their baselines, side by side in one run."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from . import common as C
+
+
+class BenchWhat(StrEnum):
+    geometry = "geometry"
+    model = "model"
+    all = "all"
+
+
+def bench(
+    what: Annotated[BenchWhat, typer.Argument(help="Which part to benchmark.")] = BenchWhat.all,
+    repeats: Annotated[int, typer.Option(help="Repeats per timing (median).", min=1)] = 7,
+    quick: Annotated[
+        bool, typer.Option("--quick", help="Fewer sizes and repeats (a smoke run).", metavar="")
+    ] = False,
+    json_out: C.Json = False,
+    out: C.Out = Path("out/bench"),
+):
+    """Time the geometry (and model) against their baselines, side by side in one run."""
+    with C.guard("benchmarking", {}):
+        from .. import bench as B
+        from ..io import plots
+        from ..io.atomic import write_into
+        from ..io.report import csv_bytes, json_bytes
+
+        import sys
+        import time
+
+        t0 = time.perf_counter()
+
+        def progress(stage: str) -> None:  # a terminal sees each stage as it starts
+            if sys.stderr.isatty():
+                typer.echo(f"[{time.perf_counter() - t0:6.1f} s] {stage}", err=True)
+
+        result, blobs = {}, {}
+        if what in (BenchWhat.geometry, BenchWhat.all):
+            g = result["geometry"] = B.run_geometry(repeats=repeats, quick=quick, progress=progress)
+            blobs["geometry_strategies.csv"] = csv_bytes(g["strategies"])
+            blobs["geometry_scaling.csv"] = csv_bytes(g["scaling"])
+            blobs["geometry_tolerance.csv"] = csv_bytes(g["points"])
+            blobs["geometry_tradeoff.png"] = plots.geometry_tradeoff_png(
+                g["points"], g["printer_resolution_mm"], g["default_tolerance_mm"]
+            )
+        if what in (BenchWhat.model, BenchWhat.all):
+            m = result["model"] = B.run_model(quick=quick, progress=progress)
+            blobs["model_methods.csv"] = csv_bytes(m["methods"])
+            blobs["model_formulas.csv"] = csv_bytes(m["formulas"])
+            blobs["model_pareto.png"] = plots.model_pareto_png(m)
+        write_into(out, blobs)
+        if json_out:
+            C.echo(json_bytes(result).decode(), nl=False)
+        else:
+            if "geometry" in result:
+                C.echo(B.format_geometry(result["geometry"]))
+            if "model" in result:
+                C.echo(B.format_model(result["model"]))
+            C.echo(f"tables and charts in {out}")

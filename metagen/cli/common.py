@@ -1,0 +1,351 @@
+"""What every command shares: the design and model options, the one resolver that turns them
+(with a template) into a design, model constants and a printer, and the error guard.
+
+Errors: anything wrong with what the user asked for exits 2 with a one-paragraph message and
+no traceback; a failure while working (unwritable folder, kernel error) exits 1; an
+unexpected exception prints one line naming what failed and how to see the traceback
+(``metagen --debug ...`` or ``METAGEN_DEBUG=1``), and exits 1.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import re
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ..errors import MetagenError, ParameterError
+
+NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
+DEBUG = {"on": os.environ.get("METAGEN_DEBUG", "") not in ("", "0")}
+
+
+# ------------------------------------------------------------------- shared design options
+def _opt(*names, help: str, default: str | None = None, **kw):
+    """An option whose real default comes from the design (or a template), shown in --help."""
+    return typer.Option(*names, help=help, show_default=default or False, **kw)
+
+
+Layers = Annotated[
+    int | None, _opt(help="Full rows of pores (l); h0 = layers * pitch_z.", default="4")
+]
+A = Annotated[float | None, _opt("--a", help="Contour shape a in s(u).", default="-0.21")]
+B = Annotated[float | None, _opt("--b", help="Contour shape b in s(u).", default="0.28")]
+C = Annotated[float | None, _opt("--c", help="Pore size c, mm.", default="4.7")]
+MinBeam = Annotated[
+    float | None,
+    _opt(help="Solve c so the vertical mid-beam at the outer surface is this wide, mm."),
+]
+Pores = Annotated[int | None, _opt(help="Pores per ring (n).", default="8")]
+ROuter = Annotated[float | None, _opt(help="Outer radius, mm.", default="12.5")]
+RInner = Annotated[float | None, _opt(help="Inner radius, mm.", default="7.5")]
+PitchZ = Annotated[float | None, _opt(help="Axial pitch, mm (40.1 / 4).", default="10.025")]
+ClampHeight = Annotated[float | None, _opt(help="O-ring clamp height, mm.", default="3")]
+Clamps = Annotated[
+    bool | None,
+    _opt("--clamps/--no-clamps", help="Fuse the O-ring clamps on.", default="clamps", metavar=""),
+]
+Tolerance = Annotated[
+    float | None,
+    _opt(
+        help="Chord tolerance, mm: how far any facet may stray from the exact surface.",
+        default="0.05",
+    ),
+]
+Template = Annotated[
+    str | None, _opt(help="Preset NAME (templates/NAME.toml) or PATH; flags override it.")
+]
+K = Annotated[
+    float | None, _opt("--k", help="Stretching stiffness k, N/m (paper 1331).", default="mapped")
+]
+KB = Annotated[
+    float | None, _opt("--kb", help="Bending stiffness k_b, N m (paper 8.4e-4).", default="mapped")
+]
+Alpha = Annotated[float | None, _opt(help="Arm spread alpha, rad (paper 0.54).", default="mapped")]
+ArmRadius = Annotated[float | None, _opt(help="Arm distance r, mm (paper 4.7).", default="mapped")]
+Youngs = Annotated[float | None, _opt(help="Young's modulus Y, MPa.", default="3.63")]
+Deltas = Annotated[
+    str | None,
+    _opt(
+        "--delta",
+        help="Pre-compressions: a list 0.05,0.1,0.13 or a range START:STOP:STEP (inclusive).",
+        default="0:0.25:0.005",
+    ),
+]
+Method = Annotated[
+    str, typer.Option(help="Solver: chain, newton, lbfgs or nelder-mead.", show_default=True)
+]
+Printer = Annotated[str, typer.Option(help="Printer profile NAME or PATH.")]
+Json = Annotated[bool, typer.Option("--json", help="Print one JSON object.", metavar="")]
+Out = Annotated[Path, typer.Option(help="Output folder.")]
+
+DESIGN_OPTS = (
+    "layers",
+    "a",
+    "b",
+    "c",
+    "min_beam",
+    "pores",
+    "r_outer",
+    "r_inner",
+    "pitch_z",
+    "clamp_height",
+    "clamps",
+    "tolerance",
+)
+MODEL_OPTS = ("k", "kb", "alpha", "arm_radius", "youngs")
+# the user's names and units for the model's constants (the model works in SI)
+MODEL_FLAGS = {
+    "k": ("--k", "k", 1.0, "N/m"),
+    "kb": ("--kb", "kb", 1.0, "N m"),
+    "alpha": ("--alpha", "alpha", 1.0, "rad"),
+    "arm_radius": ("--arm-radius", "r", 1e-3, "mm"),
+    "youngs": ("--youngs", "youngs", 1e6, "MPa"),
+}
+MAX_DELTAS = 10_000
+
+
+def parse_deltas(text: str | None):
+    """'0.05,0.1' or '0:0.25:0.005' (inclusive) into an array; None keeps the default."""
+    import numpy as np
+
+    if text is None:
+        return None
+    shape = "a list like 0.05,0.1,0.13 or a range START:STOP:STEP with STEP > 0"
+    try:
+        if ":" in text:
+            start, stop, step = (float(x) for x in text.split(":"))
+            if not (math.isfinite(start) and math.isfinite(stop) and step > 0) or stop < start:
+                raise ValueError
+            n = int(round((stop - start) / step)) + 1 if math.isfinite(step) else 0
+            if not 0 < n <= MAX_DELTAS:
+                raise ParameterError(
+                    "--delta", text, f"{shape}, at most {MAX_DELTAS} points (this is {n})"
+                )
+            values = np.round(start + step * np.arange(n), 12)
+        else:
+            values = np.array([float(x) for x in text.split(",") if x.strip()])
+            if not 0 < len(values) <= MAX_DELTAS:
+                raise ValueError
+    except ValueError:
+        raise ParameterError("--delta", text, f"{shape} (at most {MAX_DELTAS} points)") from None
+    bad = [float(v) for v in values if not (math.isfinite(v) and 0.0 <= v < 1.0)]
+    if bad:
+        raise ParameterError(
+            "--delta", text, "compression strains in [0, 1)", f"The first bad value is {bad[0]:g}."
+        )
+    return values
+
+
+# ------------------------------------------------------------------------------ resolver
+class Resolved:
+    """The design, model constants, template metadata and printer a command's options give."""
+
+    def __init__(self, design, params, meta, printer):
+        self.design, self.params, self.meta, self.printer = design, params, meta, printer
+
+
+def design_from_options(template, **opts):
+    """The Design the flags describe: defaults < template < flags."""
+    from ..design import Design
+    from ..io.templates import template_design
+
+    given = {k: v for k, v in opts.items() if v is not None}
+    if "c" in given and "min_beam" in given:
+        raise ParameterError(
+            "--c and --min-beam",
+            (given["c"], given["min_beam"]),
+            "only one of them (min_beam determines c)",
+        )
+    if template:
+        return template_design(template, **given)
+    return Design(**given)
+
+
+def check_model_value(flag: str, value: float, unit: str, scale: float, name: str) -> None:
+    """A model constant given by the user, checked in the user's own unit."""
+    from ..model import params as model_params
+
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ParameterError(flag, value, f"a finite number, in {unit}")
+    lims = getattr(model_params, "MODEL_LIMITS", {}).get(name)
+    if lims is None:
+        return
+    lo, hi = lims[0] / scale, lims[1] / scale
+    if not lo <= value <= hi:
+        raise ParameterError(flag, value, f"a value in [{lo:.3g}, {hi:.3g}] {unit}")
+
+
+class ModelUnavailable(MetagenError):
+    """The design is valid but the model's constants mapped from it leave the model's range."""
+
+    exit_code = 1
+
+
+def user_constants(opts: dict, template_model: dict, template_path) -> dict:
+    """The model constants the user gave (flags beat the template's [model]), each checked in
+    its own unit: {model name: (SI value, where it came from, value as given, unit)}."""
+    given = {}
+    for key, (flag, name, scale, unit) in MODEL_FLAGS.items():
+        if opts.get(key) is not None:
+            where, raw = flag, opts[key]
+        elif key in template_model:
+            where, raw = f"model.{key} in {template_path}", template_model[key]
+        else:
+            continue
+        check_model_value(where, raw, unit, scale, name)
+        given[name] = (raw * scale, where, raw, unit)
+    return given
+
+
+def model_constants(design, given: dict):
+    """Model constants: mapped from the design, then the user's (see :func:`user_constants`).
+    A rejection of a user's value names it as the user wrote it; a rejection of a mapped one
+    is :class:`ModelUnavailable`."""
+    from ..model import params_from_design
+
+    y = given.get("youngs")
+    try:
+        p = params_from_design(design, youngs=None if y is None else y[0])
+        return p.with_overrides(**{n: v[0] for n, v in given.items() if n != "youngs"})
+    except ParameterError as exc:
+        if exc.name in given:
+            _, where, raw, unit = given[exc.name]
+            raise ParameterError(where, raw, f"{exc.expected} (in {unit})") from exc
+        raise ModelUnavailable(
+            f"the model has no constants for this design: the mapping from its geometry gives {exc}"
+        ) from exc
+
+
+def resolve(opts: dict, *, printer: str | None = None, strict_model: bool = True) -> Resolved:
+    """The one resolver every command uses: a design (defaults < template < flags), the
+    model's constants (mapped < template [model] < flags), the template's metadata and the
+    printer profile. The user's own values are always checked, so no command accepts what
+    another rejects; with ``strict_model=False`` a design whose mapped constants the model
+    cannot take resolves with ``params = None`` and the reason in ``model_error``."""
+    from ..io.templates import load_printer, load_template
+    from ..io.templates import resolve as find
+
+    if "method" in opts:
+        from ..model import METHODS
+
+        if opts["method"] not in METHODS:
+            raise ParameterError("--method", opts["method"], "one of " + ", ".join(METHODS))
+    template = opts.get("template")
+    design = design_from_options(template, **{k: opts.get(k) for k in DESIGN_OPTS})
+    meta, tmodel, path = {}, {}, None
+    if template:
+        _, meta, tmodel = load_template(template)
+        path = find(template)
+    given = user_constants(opts, tmodel, path)
+    prof = load_printer(printer) if printer is not None else None
+    try:
+        params, error = model_constants(design, given), None
+    except ModelUnavailable as exc:
+        if strict_model:
+            raise
+        params, error = None, str(exc)
+    out = Resolved(design, params, meta, prof)
+    out.model_error = error
+    return out
+
+
+def check_name(name: str) -> None:
+    if not NAME_RE.match(name) or ".." in name:
+        raise ParameterError(
+            "--name",
+            name,
+            "a plain file name: letters, digits, '.', '_' "
+            "or '-', not starting with '.', no path separators or '..'",
+        )
+
+
+# ------------------------------------------------------------------------ errors, output
+def fail(exc: BaseException) -> None:
+    message = " ".join(str(exc).split())  # one paragraph, whatever the message held
+    typer.echo(f"metagen: error: {message}", err=True)
+    raise typer.Exit(getattr(exc, "exit_code", 1))
+
+
+def describe(opts: dict) -> str:
+    """The design a command was asked for, in one short phrase (for internal errors)."""
+    keys = ("template", *DESIGN_OPTS, *MODEL_OPTS, "delta", "method")
+    given = [f"{k}={opts[k]}" for k in keys if opts.get(k) is not None]
+    return ", ".join(given) if given else "the default design"
+
+
+@contextlib.contextmanager
+def guard(what: str, opts: dict | None = None):
+    """Run a command's body: metagen's errors exit with their code and one paragraph; a
+    closed pipe ends quietly (exit 0, as Unix tools do); anything else is an internal error:
+    one line, exit 1, the traceback only with --debug or METAGEN_DEBUG=1."""
+    try:
+        yield
+        sys.stdout.flush()
+    except MetagenError as exc:
+        fail(exc)
+    except BrokenPipeError:
+        _quiet_pipe()
+        raise typer.Exit(0) from None
+    except (typer.Exit, typer.Abort, KeyboardInterrupt):
+        raise
+    except Exception as exc:
+        if DEBUG["on"]:
+            raise
+        design = describe(opts or {})
+        typer.echo(
+            f"metagen: internal error while {what} ({design}): {type(exc).__name__}: "
+            f"{' '.join(str(exc).split())[:300]}. No partial file was left. Run again with "
+            "`metagen --debug ...` or METAGEN_DEBUG=1 to see the traceback, and please report it.",
+            err=True,
+        )
+        raise typer.Exit(1) from None
+
+
+def _quiet_pipe() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush does not fail again."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+
+
+def table(rows) -> str:
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k.ljust(width)}  {v}" for k, v in rows)
+
+
+def echo(text: str = "", nl: bool = True) -> None:
+    typer.echo(text, nl=nl)
+
+
+@contextlib.contextmanager
+def progress_bar(label: str, total: int = 100):
+    """A progress bar on a terminal's stderr; nothing at all when stderr is not a terminal.
+    Yields ``update(fraction)``."""
+    if not sys.stderr.isatty():
+        yield lambda fraction: None
+        return
+    with typer.progressbar(length=total, label=label, file=sys.stderr) as bar:
+        done = [0]
+
+        def update(fraction: float) -> None:
+            now = int(total * min(max(fraction, 0.0), 1.0))
+            if now > done[0]:
+                bar.update(now - done[0])
+                done[0] = now
+
+        yield update
+
+
+def fmt(value, spec: str = ".5f", none: str = "none") -> str:
+    """A number for the console; never a bare 'nan'."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return none
+    return format(value, spec)

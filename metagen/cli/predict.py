@@ -1,0 +1,205 @@
+"""``metagen predict`` and ``metagen test``: the spring model's predictions and the virtual
+rheometer experiments."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from . import common as C
+
+
+def _quantity(pr: dict, key: str, model_spec: str, formula_key: str | None) -> str:
+    value = pr.get(key)
+    if value is None:
+        return "none: " + pr.get("reasons", {}).get(key, "the model gives no value")
+    text = f"{value:{model_spec}} (model)"
+    formula = pr.get(formula_key) if formula_key else None
+    if formula is not None:
+        text += f", {formula:{model_spec}} (paper's formula)"
+    return text
+
+
+def prediction_lines(pr: dict) -> list[tuple[str, str]]:
+    """The prediction as console rows; a quantity without a value says why."""
+    m = pr["model"]
+    rows = [
+        (
+            "model",
+            f"{m['name']}; constants {_sources(m)}; method {m['method']}"
+            + (
+                " (EXTRAPOLATION: " + "; ".join(m["extrapolation_reasons"]) + ")"
+                if m["extrapolation"]
+                else ""
+            ),
+        ),
+        ("delta_b", _quantity(pr, "delta_b", ".5f", "delta_b_formula")),
+        ("delta_c", _quantity(pr, "delta_c", ".5f", "delta_c_formula")),
+    ]
+    A, A_f = pr.get("twist_coefficient"), pr.get("twist_coefficient_formula")
+    if A is None:
+        rows.append(("twist", "none: " + pr.get("reasons", {}).get("twist_coefficient", "")))
+    else:
+        rows.append(
+            (
+                "twist",
+                f"phi = {A:.3f} sqrt(delta - delta_b) (fit), {C.fmt(A_f, '.3f')} (analytic)",
+            )
+        )
+    for r in pr["regimes"]:
+        rows.append(("G_n", f"{r['G_n_sign']} for delta {r['from']:.3f}..{r['to']:.3f}"))
+    pk = pr.get("G_n_peak")
+    if pk and pk.get("G_n_over_Y") is not None:
+        rows.append(("G_n peak", f"{pk['G_n_over_Y']:.4f} Y at delta = {pk['delta']:.3f}"))
+    elif "G_n_peak" in pr.get("reasons", {}):
+        rows.append(("G_n peak", "none: " + pr["reasons"]["G_n_peak"]))
+    sv = pr["solver"]
+    rows.append(
+        (
+            "solver",
+            f"{'converged' if sv['converged'] else 'NOT converged'}, "
+            f"max residual {C.fmt(sv.get('max_residual_N_m'), '.1e')} N m, "
+            f"{sv['stability_losses']} losses of stability followed (largest tilt jump "
+            f"{C.fmt(sv.get('largest_tilt_jump_at_a_loss_rad'), '.3f')} rad)",
+        )
+    )
+    for note in pr.get("notes", []):
+        rows.append(("note", note))
+    return rows
+
+
+def _sources(m: dict) -> str:
+    src = m.get("source", {})
+    kinds = sorted({str(v).split(":")[0] for k, v in src.items() if k in ("k", "kb", "alpha", "r")})
+    return "/".join(kinds) if kinds else "paper"
+
+
+def predict(
+    layers: C.Layers = None,
+    a: C.A = None,
+    b: C.B = None,
+    c: C.C = None,
+    min_beam: C.MinBeam = None,
+    pores: C.Pores = None,
+    r_outer: C.ROuter = None,
+    r_inner: C.RInner = None,
+    pitch_z: C.PitchZ = None,
+    clamp_height: C.ClampHeight = None,
+    clamps: C.Clamps = None,
+    tolerance: C.Tolerance = None,
+    template: C.Template = None,
+    k: C.K = None,
+    kb: C.KB = None,
+    alpha: C.Alpha = None,
+    arm_radius: C.ArmRadius = None,
+    youngs: C.Youngs = None,
+    delta: C.Deltas = None,
+    method: C.Method = "chain",
+    json_out: C.Json = False,
+):
+    """Predict delta_b, delta_c, the twist law and G_n, G_s over pre-compression (no mesh)."""
+    opts = dict(locals())
+    with C.guard("predicting", opts):
+        from ..model import predict as model_predict
+
+        params = C.resolve(opts).params
+        pr = model_predict(params, C.parse_deltas(delta), method=method).to_dict()
+        if json_out:
+            from ..io.report import json_bytes
+
+            C.echo(json_bytes(pr).decode(), nl=False)
+        else:
+            C.echo(C.table(prediction_lines(pr)))
+            mod = pr["moduli"]
+            C.echo(
+                "moduli (G_n/Y, G_s/Y):  "
+                + ", ".join(
+                    f"{m['delta']:.3f}: {C.fmt(m['G_n_over_Y'], '+.4f')} "
+                    f"{C.fmt(m['G_s_over_Y'], '+.4f')}"
+                    for m in mod[:: max(1, len(mod) // 10)]
+                )
+            )
+
+
+def test_harness(
+    layers: C.Layers = None,
+    a: C.A = None,
+    b: C.B = None,
+    c: C.C = None,
+    min_beam: C.MinBeam = None,
+    pores: C.Pores = None,
+    r_outer: C.ROuter = None,
+    r_inner: C.RInner = None,
+    pitch_z: C.PitchZ = None,
+    clamp_height: C.ClampHeight = None,
+    clamps: C.Clamps = None,
+    tolerance: C.Tolerance = None,
+    template: C.Template = None,
+    k: C.K = None,
+    kb: C.KB = None,
+    alpha: C.Alpha = None,
+    arm_radius: C.ArmRadius = None,
+    youngs: C.Youngs = None,
+    delta: C.Deltas = None,
+    method: C.Method = "chain",
+    name: Annotated[
+        str | None,
+        typer.Option(help="Subfolder of --out for the results.", show_default="part"),
+    ] = None,
+    out: C.Out = Path("out"),
+):
+    """Run the paper's rheometer experiments on the model: CSV and PNG into OUT/NAME/."""
+    opts = dict(locals())
+    with C.guard("running the virtual experiments", opts):
+        from .. import harness
+
+        resolved = C.resolve(opts)
+        name = name or resolved.meta.get("name", "part")
+        C.check_name(name)
+        deltas = C.parse_deltas(delta)
+        stages = {"fixed gap": 0.0, "fixed load": 0.0, "large torsion": 0.0}
+        with C.progress_bar("experiments") as update:
+
+            def progress(stage, k_, n_):
+                if stage in stages:
+                    stages[stage] = k_ / n_
+                update(
+                    (
+                        1
+                        + 4 * stages["fixed gap"]
+                        + 2 * stages["fixed load"]
+                        + 6 * stages["large torsion"]
+                    )
+                    / 13
+                )
+
+            data = harness.run(resolved.params, method=method, deltas=deltas, progress=progress)
+        files = harness.write(data, Path(out) / name)
+        summ = harness.summary(data)
+        rows = [
+            (
+                "twist",
+                "phi = " + C.fmt(summ["twist_coefficient"], ".3f") + " sqrt(delta - delta_b)"
+                if C.fmt(summ["twist_coefficient"]) != "none"
+                else "none: the column does not buckle in the twist mode before contact",
+            ),
+            (
+                "large torsion",
+                f"{summ['large_torsion_normal_force_peaks_loading']} normal-force "
+                f"peaks on loading (+ and -); beams pass the vertical at phi = "
+                + (", ".join(f"{x:.2f}" for x in summ["large_torsion_flip_phi_rad"]) or "none"),
+            ),
+            (
+                "",
+                "stability lost at phi = "
+                + (", ".join(f"{x:.2f}" for x in summ["large_torsion_snap_phi_rad"]) or "none")
+                + f"; largest tilt jump there {summ['large_torsion_largest_jump_rad']:.3f} rad "
+                f"(a step moves tilts by {summ['large_torsion_median_step_rad']:.3f}): "
+                + ("a snap" if summ["large_torsion_snaps"] else "no snap, the path is continuous"),
+            ),
+            ("solver", "all converged" if summ["all_converged"] else "NOT all converged"),
+        ]
+        rows += [("wrote", str(f)) for f in files]
+        C.echo(C.table(rows))
