@@ -1,27 +1,67 @@
-"""Charts of the virtual experiments as PNG bytes (matplotlib, Agg; imported lazily)."""
+"""Charts of the virtual experiments as PNG bytes (matplotlib, Agg; imported lazily).
+
+Every chart is laid out with fixed margins in inches (a constrained layout costs ~0.3 s a
+figure, more than the drawing), keeps its legends outside the axes, off the data, names what
+it draws (coinciding curves say so; curves that would lie flat along zero get an enlarged
+panel of their own), and copes with missing values: a design that never buckles has NaN
+onsets, and the charts say "no buckling" in the title instead of drawing them. PNGs carry no
+date or version, so identical data give identical bytes.
+"""
 
 from __future__ import annotations
 
 import io
+import math
 
 import numpy as np
 
+DPI = 110
+STYLE = {
+    "font.size": 10,
+    "axes.titlesize": 10.5,
+    "axes.labelsize": 10,
+    "legend.fontsize": 9,
+    "legend.title_fontsize": 9,
+    "xtick.labelsize": 9,
+    "ytick.labelsize": 9,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "grid.linewidth": 0.6,
+    "lines.linewidth": 1.4,
+    "legend.framealpha": 0.92,
+}
+STYLES = ("-", "--", "-.", ":")  # cycled with the colours, so coinciding curves stay apart
+ZOOM = 0.1  # curves below this fraction of the largest get a panel of their own
 
-def _fig(rows: int, cols: int, w: float = 5.2, h: float = 3.6, right: float = 0.97):
+
+def _finite(x) -> bool:
+    try:
+        return x is not None and math.isfinite(float(x))
+    except (TypeError, ValueError):
+        return False
+
+
+def _figure(width: float, height: float, *, left=0.8, right=0.25, bottom=0.6, top=0.45):
+    """A Figure ``width`` x ``height`` inches and a GridSpec inside margins given in
+    inches (``gs(rows, cols, wspace=, hspace=)``)."""
     from matplotlib.figure import Figure
 
-    # fixed margins: a constrained layout costs ~0.3 s a figure, more than the drawing
-    fig = Figure(figsize=(w * cols, h * rows), dpi=110)
-    fig.subplots_adjust(
-        left=0.09 if cols == 1 else 0.07,
-        right=right,
-        bottom=0.12 / rows,
-        top=1 - 0.08 / rows,
-        wspace=0.25,
-        hspace=0.38,
-    )
-    axes = fig.subplots(rows, cols, squeeze=False)
-    return fig, axes
+    fig = Figure(figsize=(width, height), dpi=DPI)
+
+    def gs(rows, cols, wspace=0.3, hspace=0.45, **kw):
+        return fig.add_gridspec(
+            rows,
+            cols,
+            left=left / width,
+            right=1 - right / width,
+            bottom=bottom / height,
+            top=1 - top / height,
+            wspace=wspace,
+            hspace=hspace,
+            **kw,
+        )
+
+    return fig, gs
 
 
 def _png(fig) -> bytes:
@@ -30,223 +70,507 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def _onsets(ax, db, dc):
-    for x, c, lab in ((db, "tab:blue", r"$\delta_b$"), (dc, "tab:red", r"$\delta_c$")):
-        ax.axvline(x, color=c, ls="--", lw=0.9, label=f"{lab} = {x:.4f}")
+def _draw(fn, *args) -> bytes:
+    from matplotlib import rc_context
+
+    with rc_context(STYLE):
+        return _png(fn(*args))
+
+
+def _legend(ax, *, outside: bool = False, into=None, **kw):
+    """A legend of what ``ax`` labelled, if anything (drawn on ``into``, default ``ax``;
+    outside: to its right)."""
+    handles, labels = ax.get_legend_handles_labels()
+    if not handles:
+        return None
+    if outside:
+        kw = {"loc": "upper left", "bbox_to_anchor": (1.02, 1.0), "borderaxespad": 0.0, **kw}
+    return (into or ax).legend(handles, labels, **kw)
+
+
+def _onsets(ax, db, dc, *, label=True) -> str:
+    """Dashed lines at the onsets of buckling and self-contact, named at the top of the
+    axes. Returns what the design lacks (NaN onsets), e.g. "no buckling", for the title."""
+    missing = []
+    for x, c, sym, what in (
+        (db, "tab:blue", r"\delta_b", "buckling"),
+        (dc, "tab:red", r"\delta_c", "self-contact"),
+    ):
+        if not _finite(x):
+            missing.append(what)
+            continue
+        ax.axvline(x, color=c, ls="--", lw=1.0, label=rf"${sym}$ = {x:.4f}" if label else None)
+        ax.text(
+            x,
+            0.99,
+            rf" ${sym}$",
+            color=c,
+            transform=ax.get_xaxis_transform(),
+            ha="left",
+            va="top",
+            fontsize=10,
+        )
+    return "no " + " or ".join(missing) if missing else ""
+
+
+def _title(ax, title: str, note: str = ""):
+    ax.set_title(f"{title}; {note}" if note else title)
+
+
+def _colors(cmap_name: str, n: int, stop: float = 0.85):
+    """``n`` colours from a colormap, stopping short of its pale end."""
+    from matplotlib import colormaps
+
+    cmap = colormaps[cmap_name]
+    return [cmap(stop * j / max(1, n - 1)) for j in range(n)]
+
+
+def _small_curves(y: np.ndarray) -> list[int]:
+    """Columns of ``y`` whose largest |value| is under ZOOM x the largest of all (they
+    would lie flat along zero at full scale); [] if none or if all are."""
+    with np.errstate(invalid="ignore"):
+        peak = np.array([np.nanmax(np.abs(c)) if np.isfinite(c).any() else np.nan for c in y.T])
+    ok = np.isfinite(peak)
+    if not ok.any():
+        return []
+    top = peak[ok].max()
+    small = [i for i in range(len(peak)) if ok[i] and peak[i] < ZOOM * top]
+    return small if 0 < len(small) < ok.sum() else []
+
+
+def _zoom_band(ax, ymax):
+    """Shade the band |y| < ymax that the next panel enlarges."""
+    ax.axhspan(-ymax, ymax, color="0.5", alpha=0.2, lw=0, zorder=0)
+
+
+def _align_zeros(a, b):
+    """Set the limits of the twin axes ``a`` and ``b`` so that their zeros are level."""
+    lims = []
+    for ax in (a, b):
+        lo, hi = ax.get_ylim()
+        lo, hi = min(lo, 0.0), max(hi, 0.0)
+        if hi - lo <= 0:
+            lo, hi = -1.0, 1.0
+        lims.append((lo, hi))
+    f = max(-lo / (hi - lo) for lo, hi in lims)  # the zero's height, as a fraction
+    f = min(max(f, 0.0), 0.95)
+    for ax, (lo, hi) in zip((a, b), lims, strict=True):
+        span = max(-lo / f if f > 0 else 0.0, hi / (1 - f))
+        ax.set_ylim(-f * span, (1 - f) * span)
+
+
+def _plain(x, _pos=None) -> str:
+    """A log-axis label: plain decimals where short, else m x 10^k."""
+    if x <= 0 or not math.isfinite(x):
+        return ""
+    if 1e-3 <= x < 1e5:
+        return f"{x:g}"
+    k = math.floor(math.log10(x) + 1e-9)
+    m = x / 10**k
+    return rf"$10^{{{k}}}$" if abs(m - 1) < 1e-6 else rf"${m:g}\times10^{{{k}}}$"
+
+
+def _log_ticks(ax):
+    """Readable log axes: over a short range, majors at 1, 2, 5 x 10^k (and 3, 7 under
+    about a decade) with plain labels; over a long one, every other decade; never a label on
+    a minor tick (they ran together)."""
+    from matplotlib import ticker
+
+    for axis, lim in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+        if axis.get_scale() != "log":
+            continue
+        lo, hi = sorted(lim)
+        span = math.log10(hi / lo) if lo > 0 else math.inf
+        if span <= 2.5:
+            subs = (1.0, 2.0, 3.0, 5.0, 7.0) if span <= 1.2 else (1.0, 2.0, 5.0)
+            axis.set_major_locator(ticker.LogLocator(10, subs=subs))
+            axis.set_major_formatter(ticker.FuncFormatter(_plain))
+        elif span > 8:  # every other decade, the even ones (1e-16 included)
+            axis.set_major_locator(ticker.LogLocator(100.0))
+            axis.set_major_formatter(ticker.LogFormatterSciNotation(10.0))
+        axis.set_minor_formatter(ticker.NullFormatter())
+
+
+# --- the virtual experiments ------------------------------------------------------------
 
 
 def compression_png(data: dict) -> bytes:
     """Fig. 2d, 2e: sigma / Y and phi against delta."""
-    fig, ax = _fig(1, 2)
-    d = data["delta"]
-    ax[0, 0].plot(d, data["sigma_free"], "--", label="torsion-free")
-    ax[0, 0].plot(d, data["sigma_clamped"], "-", lw=1, label="clamped")
-    ax[0, 0].set(
-        xlabel=r"compression $\delta$", ylabel=r"$\sigma / Y$", title="compression (cf. Fig. 2d)"
+    return _draw(_compression, data)
+
+
+def _compression(data):
+    fig, gs = _figure(11.0, 4.7, right=0.3, bottom=1.3)
+    g = gs(1, 2, wspace=0.25)
+    a, b = fig.add_subplot(g[0, 0]), fig.add_subplot(g[0, 1])
+    d = np.asarray(data["delta"], float)
+    sf, sc = np.asarray(data["sigma_free"], float), np.asarray(data["sigma_clamped"], float)
+    with np.errstate(invalid="ignore"):
+        diff = np.nanmax(np.abs(sf - sc)) if np.isfinite(sf - sc).any() else np.nan
+        scale = np.nanmax(np.abs(sc)) if np.isfinite(sc).any() else np.nan
+    same = _finite(diff) and _finite(scale) and diff <= 1e-9 * max(scale, 1e-300)
+    a.plot(d, sf, "-", color="tab:blue", lw=3.2, alpha=0.45, label="torsion-free")
+    a.plot(
+        d,
+        sc,
+        "--",
+        color="tab:orange",
+        lw=1.4,
+        label="clamped" + (" (coincides with torsion-free)" if same else ""),
     )
-    _onsets(ax[0, 0], data["delta_b"], data["delta_c"])
-    ax[0, 0].legend(fontsize=8)
-    ax[0, 1].plot(d, np.abs(data["phi_free"]), "k-", lw=1.2, label=r"model $|\phi|$")
-    sel = (d > data["delta_b"]) & (d < data["delta_c"])
-    A = data["A"]
-    ax[0, 1].plot(
-        d[sel],
-        A * np.sqrt(d[sel] - data["delta_b"]),
-        "b:",
-        label=rf"fit $|\phi| = {A:.2f}\sqrt{{\delta-\delta_b}}$",
-    )
-    ax[0, 1].plot(
-        d[sel],
-        data["A_formula"] * np.sqrt(d[sel] - data["delta_b"]),
-        "c--",
-        lw=0.8,
-        label=rf"analytic $(h_0/R)\sqrt{{2}} = {data['A_formula']:.2f}$",
-    )
-    _onsets(ax[0, 1], data["delta_b"], data["delta_c"])
-    ax[0, 1].set(
-        xlabel=r"compression $\delta$",
-        ylabel=r"torsion $|\phi|$ (rad)",
-        title="torsion-free twist (cf. Fig. 2e)",
-    )
-    ax[0, 1].legend(fontsize=8)
-    return _png(fig)
+    note = _onsets(a, data["delta_b"], data["delta_c"])
+    a.set(xlabel=r"compression $\delta$", ylabel=r"$\sigma / Y$")
+    _title(a, "compression (cf. Fig. 2d)", note)
+    below = {"loc": "upper center", "bbox_to_anchor": (0.5, -0.16), "ncol": 2}
+    _legend(a, **below)
+    b.plot(d, np.abs(np.asarray(data["phi_free"], float)), "k-", lw=1.4, label=r"model $|\phi|$")
+    db, A = data["delta_b"], data["A"]
+    if _finite(db):
+        dc = data["delta_c"] if _finite(data["delta_c"]) else np.inf
+        sel = (d > db) & (d < dc)
+        root = np.sqrt(np.clip(d[sel] - db, 0.0, None))
+        if _finite(A) and sel.any():
+            b.plot(
+                d[sel],
+                A * root,
+                ":",
+                color="tab:blue",
+                lw=2.2,
+                label=rf"fit $|\phi| = {A:.2f}\sqrt{{\delta-\delta_b}}$",
+            )
+        Af = data.get("A_formula")
+        if _finite(Af) and sel.any():
+            b.plot(
+                d[sel],
+                Af * root,
+                "--",
+                color="tab:green",
+                lw=1.2,
+                label=rf"analytic $(h_0/R)\sqrt{{2}} = {Af:.2f}$",
+            )
+    else:
+        b.plot([], [], ls="", label="no buckling: no twist to fit")
+    note = _onsets(b, data["delta_b"], data["delta_c"], label=False)
+    b.set(xlabel=r"compression $\delta$", ylabel=r"torsion $|\phi|$ (rad)")
+    _title(b, "torsion-free twist (cf. Fig. 2e)", note)
+    _legend(b, **below)
+    return fig
 
 
 def fixed_gap_png(data: dict) -> bytes:
     """Fig. 3c-f: F + F_n and F_s against phi; G_n / Y and G_s / Y against delta."""
-    from matplotlib import colormaps
+    return _draw(_fixed_gap, data)
 
-    fig, ax = _fig(2, 2)
-    cmap = colormaps["viridis"]
-    sel = data["curves"]
+
+def _fixed_gap(data):
+    sel = list(data["curves"])
+    phi = np.asarray(data["phi"], float)
+    F, Fs = np.asarray(data["F"], float)[:, sel], np.asarray(data["Fs"], float)[:, sel]
+    small = _small_curves(Fs)
+    top_n = 3 if small else 2
+    fig, gs = _figure(13.0, 7.8, right=2.35, top=0.4, bottom=0.6)
+    g = gs(2, 6, wspace=0.8, hspace=0.42)
+    step = 6 // top_n
+    top = [fig.add_subplot(g[0, k * step : (k + 1) * step]) for k in range(top_n)]
+    gn_ax, gs_ax = fig.add_subplot(g[1, 0:3]), fig.add_subplot(g[1, 3:6])
+    colors = _colors("viridis", len(sel))
     for j, i in enumerate(sel):
-        c = cmap(j / max(1, len(sel) - 1))
+        style = {"color": colors[j], "ls": STYLES[j % len(STYLES)]}
         lab = rf"$\delta$ = {data['delta'][i]:.3f}"
-        ax[0, 0].plot(data["phi"], data["F"][:, i], color=c, label=lab)
-        ax[0, 1].plot(data["phi"], data["Fs"][:, i], color=c, label=lab)
-    ax[0, 0].set(xlabel=r"$\phi$ (rad)", ylabel=r"$F + F_n$ (N)", title="fixed gap (cf. Fig. 3c)")
-    ax[0, 1].set(xlabel=r"$\phi$ (rad)", ylabel=r"$F_s$ (N)", title="fixed gap (cf. Fig. 3d)")
-    ax[0, 0].legend(fontsize=6, ncol=2)
-    d = data["delta"]
-    ax[1, 0].plot(d, data["G_n"], "k.-", ms=3, label=r"fit, $\phi$ < 0.2 rad")
-    ax[1, 0].plot(d, data["G_n_limit"], "r-", lw=2, alpha=0.5, label=r"exact $\phi \to 0$")
-    if data.get("G_n_load") is not None:
-        ax[1, 0].plot(data["delta_load"], data["G_n_load"], "g^", ms=4, label="fixed load")
-    ax[1, 0].axhline(0, color="0.6", lw=0.6)
-    _onsets(ax[1, 0], data["delta_b"], data["delta_c"])
-    ax[1, 0].set(
-        xlabel=r"pre-compression $\delta$",
-        ylabel=r"$G_n / Y$",
-        title="Poynting modulus (cf. Fig. 3e)",
-    )
-    ax[1, 0].legend(fontsize=7)
-    ax[1, 1].plot(d, data["G_s"], "k.-", ms=3, label="fit")
-    ax[1, 1].plot(d, data["G_s_limit"], "r-", lw=2, alpha=0.5, label=r"exact $\phi \to 0$")
-    if data.get("G_s_load") is not None:
-        ax[1, 1].plot(data["delta_load"], data["G_s_load"], "g^", ms=4, label="fixed load")
-    _onsets(ax[1, 1], data["delta_b"], data["delta_c"])
-    ax[1, 1].set(
-        xlabel=r"pre-compression $\delta$", ylabel=r"$G_s / Y$", title="shear modulus (cf. Fig. 3f)"
-    )
-    ax[1, 1].legend(fontsize=7)
-    return _png(fig)
+        top[0].plot(phi, F[:, j], label=lab, **style)
+        top[1].plot(phi, Fs[:, j], **style)
+        if small and j in small:
+            top[2].plot(phi, Fs[:, j], **style)
+    top[0].set(xlabel=r"$\phi$ (rad)", ylabel=r"$F + F_n$ (N)", title="fixed gap (cf. Fig. 3c)")
+    top[1].set(xlabel=r"$\phi$ (rad)", ylabel=r"$F_s$ (N)", title="fixed gap (cf. Fig. 3d)")
+    if small:
+        ymax = 1.08 * np.nanmax(np.abs(Fs[:, small]))
+        _zoom_band(top[1], ymax)
+        top[2].set(
+            xlabel=r"$\phi$ (rad)",
+            ylabel=r"$F_s$ (N)",
+            title=rf"$F_s$, the {len(small)} smallest (grey band, enlarged)",
+        )
+    _legend(top[0], outside=True, title="pre-compression", into=top[-1])
+    d = np.asarray(data["delta"], float)
+    for ax, key, name, title in (
+        (gn_ax, "G_n", r"$G_n / Y$", "Poynting modulus (cf. Fig. 3e)"),
+        (gs_ax, "G_s", r"$G_s / Y$", "shear modulus (cf. Fig. 3f)"),
+    ):
+        ax.plot(d, data[key], "k.-", ms=4, lw=1.2, label=r"fit, $\phi$ < 0.2 rad")
+        lim = np.asarray(data[f"{key}_limit"], float)
+        if np.isfinite(lim).any():
+            ax.plot(
+                d,
+                lim,
+                "-o",
+                color="red",
+                lw=2.2,
+                ms=6,
+                mfc="none",
+                mew=1.6,
+                zorder=4,
+                label=r"exact $\phi \to 0$ (pre-buckling)",
+            )
+        if data.get(f"{key}_load") is not None:
+            ax.plot(
+                data["delta_load"], data[f"{key}_load"], "^", color="tab:green", ms=6,
+                label="fixed load",
+            )  # fmt: skip
+        ax.axhline(0, color="0.5", lw=0.7)
+        note = _onsets(ax, data["delta_b"], data["delta_c"], label=ax is gs_ax)
+        ax.set(xlabel=r"pre-compression $\delta$", ylabel=name)
+        _title(ax, title, note)
+    _legend(gs_ax, outside=True)
+    return fig
 
 
 def fixed_load_png(data: dict) -> bytes:
     """Fig. 3a, b: axial strain and F_s against phi under fixed loads."""
-    from matplotlib import colormaps
+    return _draw(_fixed_load, data)
 
-    fig, ax = _fig(1, 2)
-    cmap = colormaps["plasma"]
-    n = len(data["force"])
-    for i, f in enumerate(data["force"]):
-        c = cmap(i / max(1, n - 1))
-        ax[0, 0].plot(data["phi"], data["strain"][:, i], color=c, label=f"F = {f:.2f} N")
-        ax[0, 1].plot(data["phi"], data["Fs"][:, i], color=c)
-    ax[0, 0].set(
+
+def _fixed_load(data):
+    force = np.asarray(data["force"], float)
+    phi = np.asarray(data["phi"], float)
+    strain, Fs = np.asarray(data["strain"], float), np.asarray(data["Fs"], float)
+    small = _small_curves(Fs)
+    n_ax = 3 if small else 2
+    fig, gs = _figure(4.3 * n_ax + 1.7, 4.1, right=1.75)
+    g = gs(1, n_ax, wspace=0.32)
+    ax = [fig.add_subplot(g[0, k]) for k in range(n_ax)]
+    colors = _colors("plasma", len(force))
+    for i, f in enumerate(force):
+        style = {"color": colors[i], "ls": STYLES[i % len(STYLES)]}
+        ax[0].plot(phi, strain[:, i], label=f"F = {f:.2f} N", **style)
+        ax[1].plot(phi, Fs[:, i], **style)
+        if small and i in small:
+            ax[2].plot(phi, Fs[:, i], **style)
+    ax[0].set(
         xlabel=r"$\phi$ (rad)",
         ylabel=r"axial strain $\delta + \delta_n$",
         title="fixed load (cf. Fig. 3a)",
     )
-    ax[0, 1].set(xlabel=r"$\phi$ (rad)", ylabel=r"$F_s$ (N)", title="fixed load (cf. Fig. 3b)")
-    ax[0, 0].legend(fontsize=6, ncol=2)
-    return _png(fig)
+    ax[1].set(xlabel=r"$\phi$ (rad)", ylabel=r"$F_s$ (N)", title="fixed load (cf. Fig. 3b)")
+    if small:
+        ymax = 1.08 * np.nanmax(np.abs(Fs[:, small]))
+        _zoom_band(ax[1], ymax)
+        ax[2].set(
+            xlabel=r"$\phi$ (rad)",
+            ylabel=r"$F_s$ (N)",
+            title=rf"$F_s$ at loads up to {force[small].max():.2f} N (grey band, enlarged)",
+        )
+    _legend(ax[0], outside=True, title="axial load", into=ax[-1])
+    return fig
 
 
 def large_torsion_png(data: dict) -> bytes:
     """Fig. 4c, 4e: forces and moduli over a full +- torsion cycle."""
-    fig, ax = _fig(2, 1, w=9.0, h=3.4, right=0.91)
-    phi = data["phi"]
+    return _draw(_large_torsion, data)
+
+
+def _large_torsion(data):
+    from matplotlib.lines import Line2D
+
+    fig, gs = _figure(12.4, 7.8, left=0.85, right=3.35, bottom=0.6, top=0.4)
+    g = gs(2, 1, hspace=0.42)
+    a, a2 = fig.add_subplot(g[0, 0]), fig.add_subplot(g[1, 0])
+    b, b2 = a.twinx(), a2.twinx()
+    phi = np.asarray(data["phi"], float)
+    F, Fs = np.asarray(data["F"], float), np.asarray(data["Fs"], float)
     n = len(phi)
     q = n // 4
-    seg = [
-        (slice(0, q + 1), "loading +"),
-        (slice(q, 2 * q + 1), "unloading +"),
-        (slice(2 * q, 3 * q + 1), "loading -"),
-        (slice(3 * q, n), "unloading -"),
-    ]
-    a, b = ax[0, 0], ax[0, 0].twinx()
-    for s, lab in seg:
-        ls = "-" if "loading" in lab and "un" not in lab else ":"
-        a.plot(phi[s], data["F"][s], "k", ls=ls, lw=1)
-        b.plot(phi[s], data["Fs"][s], "tab:orange", ls=ls, lw=1)
-    sn = np.flatnonzero(data["snapped"])
-    fl = np.flatnonzero(data["flipped"])
-    a.plot(phi[fl], data["F"][fl], "bo", ms=4, mfc="none", label="a beam passes the vertical")
-    a.plot(phi[sn], data["F"][sn], "rv", ms=5, label="stability lost")
+    load = [slice(0, q + 1), slice(2 * q, 3 * q + 1)]
+    unload = [slice(q, 2 * q + 1), slice(3 * q, n)]
+    for s in load:
+        a.plot(phi[s], F[s], "k-", lw=2.4, alpha=0.5)
+        b.plot(phi[s], Fs[s], "-", color="tab:orange", lw=2.4, alpha=0.55)
+    for s in unload:
+        a.plot(phi[s], F[s], "k:", lw=1.3)
+        b.plot(phi[s], Fs[s], ":", color="saddlebrown", lw=1.3)
+    # how far unloading lies from loading, point by point along phi
+    gaps = []
+    for ld, ul in zip(load, unload, strict=True):
+        x, y = phi[ld], F[ld]
+        xu, yu = phi[ul], F[ul]
+        if len(x) > 1 and len(xu):
+            o = np.argsort(x)
+            with np.errstate(invalid="ignore"):
+                gaps.append(np.nanmax(np.abs(np.interp(xu, x[o], y[o]) - yu)))
+    gap = max(gaps) if gaps and all(_finite(v) for v in gaps) else np.nan
+    fmax = float(np.abs(F[np.isfinite(F)]).max()) if np.isfinite(F).any() else np.nan
+    if _finite(gap) and _finite(fmax) and gap <= 1e-6 * max(fmax, 1e-300):
+        retrace = f"dotted: unloading; it retraces\nloading (differs by {gap:.0e} N)"
+    else:
+        retrace = "dotted: unloading"
+    sn = np.flatnonzero(np.asarray(data["snapped"], bool))
+    fl = np.flatnonzero(np.asarray(data["flipped"], bool))
+    a.plot(phi[fl], F[fl], "o", color="tab:blue", ms=5, mfc="none", mew=1.3, zorder=5)
+    a.plot(phi[sn], F[sn], "v", color="red", ms=6, zorder=5)
+    handles = [
+        Line2D([], [], color="k", lw=2.4, alpha=0.5, label=r"$F + F_n$, left axis"),
+        Line2D([], [], color="tab:orange", lw=2.4, alpha=0.55, label=r"$F_s$, right axis"),
+        Line2D([], [], color="0.4", lw=2.4, alpha=0.5, label="solid: loading"),
+        Line2D([], [], color="0.2", ls=":", lw=1.3, label=retrace),
+        Line2D([], [], ls="", marker="o", color="tab:blue", mfc="none", mew=1.3,
+               label="a beam passes the vertical" + ("" if len(fl) else ": never")),
+        Line2D([], [], ls="", marker="v", color="red",
+               label="stability lost" + ("" if len(sn) else ": never")),
+    ]  # fmt: skip
+    a.axhline(0, color="0.5", lw=0.7)
     a.set(
         xlabel=r"$\phi$ (rad)",
-        ylabel=r"$F + F_n$ (N, black)",
-        title=rf"large torsion at $\delta$ = {data['delta']:.2f} (cf. Fig. 4c); "
-        "solid loading, dotted unloading",
+        ylabel=r"$F + F_n$ (N)",
+        title=rf"large torsion at $\delta$ = {data['delta']:.2f} (cf. Fig. 4c): "
+        r"$\phi$ 0 $\to$ +max $\to$ 0 $\to$ $-$max $\to$ 0",
     )
-    b.set_ylabel(r"$F_s$ (N, orange)")
-    a.legend(fontsize=8, loc="upper left")
-    a2, b2 = ax[1, 0], ax[1, 0].twinx()
-    ok = ~data["snapped"] & ~np.roll(data["snapped"], 1) & ~np.roll(data["snapped"], -1)
-    a2.plot(phi[ok], data["G_n"][ok], "k.", ms=2)
-    b2.plot(phi[ok], data["G_s"][ok], ".", color="tab:orange", ms=2)
-    a2.axhline(0, color="0.6", lw=0.6)
+    b.set_ylabel(r"$F_s$ (N)")
+    _twin_colors(b, "tab:orange")
+    _align_zeros(a, b)
+    b.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.1, 1.0), borderaxespad=0)
+    snapped = np.asarray(data["snapped"], bool)
+    ok = ~snapped & ~np.roll(snapped, 1) & ~np.roll(snapped, -1)
+    a2.plot(phi[ok], np.asarray(data["G_n"], float)[ok], "k.", ms=3)
+    b2.plot(phi[ok], np.asarray(data["G_s"], float)[ok], ".", color="tab:orange", ms=3)
+    a2.axhline(0, color="0.5", lw=0.7)
     a2.set(
         xlabel=r"$\phi$ (rad)",
-        ylabel=r"$G_n / Y$ (black)",
-        title="moduli from the derivatives (cf. Fig. 4e; points beside losses of stability "
-        "omitted)",
+        ylabel=r"$G_n / Y$",
+        title="moduli from the derivatives (cf. Fig. 4e)",
     )
-    b2.set_ylabel(r"$G_s / Y$ (orange)")
-    return _png(fig)
+    b2.set_ylabel(r"$G_s / Y$")
+    _twin_colors(b2, "tab:orange")
+    _align_zeros(a2, b2)
+    b2.legend(
+        handles=[
+            Line2D([], [], ls="", marker="o", color="k", ms=4, label=r"$G_n / Y$, left axis"),
+            Line2D([], [], ls="", marker="o", color="tab:orange", ms=4,
+                   label=r"$G_s / Y$, right axis"),
+        ],
+        loc="upper left",
+        bbox_to_anchor=(1.1, 1.0),
+        borderaxespad=0,
+        title="points beside a loss of\nstability are left out",
+    )  # fmt: skip
+    for ax in (b, b2):
+        ax.grid(False)
+    return fig
+
+
+def _twin_colors(ax, color):
+    ax.tick_params(axis="y", colors=color)
+    ax.yaxis.label.set_color(color)
+    ax.spines["right"].set_color(color)
+
+
+# --- the benchmarks ---------------------------------------------------------------------
 
 
 def geometry_tradeoff_png(points: list[dict], resolution_mm: float, default_tol: float) -> bytes:
     """Build time against accuracy (log-log), one curve per strategy and part size."""
-    fig, ax = _fig(1, 2, w=5.6, h=4.2)
+    return _draw(_geometry_tradeoff, points, resolution_mm, default_tol)
+
+
+def _geometry_tradeoff(points, resolution_mm, default_tol):
+    from matplotlib.lines import Line2D
+
+    fig, gs = _figure(12.4, 5.2, left=0.8, right=0.3, bottom=1.35, top=0.4)
+    g = gs(1, 2, wspace=0.22)
+    axes = [fig.add_subplot(g[0, 0]), fig.add_subplot(g[0, 1])]
     marks = {"symmetric": "o-", "batch": "s--", "naive": "^:"}
+    good = [r for r in points if r.get("ok") and _finite(r.get("seconds"))]
+    keys = sorted({(r["strategy"], r["layers"]) for r in good})
     for metric, a, label in (
-        ("max_deviation_mm", ax[0, 0], "largest deviation from the exact surface (mm)"),
-        ("ligament_error_mm", ax[0, 1], "thinnest-ligament error (mm)"),
+        ("max_deviation_mm", axes[0], "largest deviation from the exact surface (mm)"),
+        ("ligament_error_mm", axes[1], "thinnest-ligament error (mm; 1e-6 = none)"),
     ):
-        keys = sorted({(r["strategy"], r["layers"]) for r in points if r.get("ok")})
-        for strat, layers in keys:
-            rows = [
-                r
-                for r in points
-                if r.get("ok") and r["strategy"] == strat and r["layers"] == layers
-            ]
-            rows.sort(key=lambda r: r["tolerance_mm"])
-            x = [max(r[metric], 1e-6) for r in rows]
+        for k, (strat, layers) in enumerate(keys):
+            rows = sorted(
+                (r for r in good if r["strategy"] == strat and r["layers"] == layers),
+                key=lambda r: r["tolerance_mm"],
+            )
+            x = [max(r[metric], 1e-6) if _finite(r[metric]) else np.nan for r in rows]
             y = [r["seconds"] * 1e3 for r in rows]
-            style = (
-                marks.get(strat, "o-")
-                if metric == "max_deviation_mm"
-                else marks.get(strat, "o-")[0]
-            )  # the ligament error is not monotonic: points only
-            a.plot(x, y, style, ms=4, label=f"{strat}, {layers} layers")
+            style = marks.get(strat, "o-")
+            if metric != "max_deviation_mm":
+                style = style[0]  # the ligament error is not monotonic: points only
+            a.plot(x, y, style, color=f"C{k}", ms=5, label=f"{strat}, {layers} layers")
             for r, xx, yy in zip(rows, x, y, strict=True):
                 if r["tolerance_mm"] == default_tol and strat == "symmetric":
-                    a.plot(xx, yy, "r*", ms=14, zorder=5)
+                    a.plot(xx, yy, "*", color="gold", ms=17, mec="k", mew=0.8, zorder=5)
         a.axvline(resolution_mm, color="k", lw=1, ls="--")
         a.text(
             resolution_mm,
-            a.get_ylim()[1] if False else 0.95,
-            " print resolution 0.1 mm",
+            0.98,
+            f"print resolution {resolution_mm:g} mm",
             transform=a.get_xaxis_transform(),
-            fontsize=7,
+            rotation=90,
+            ha="right",
             va="top",
+            fontsize=9,
+            bbox={"boxstyle": "square,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
         )
         a.set(xscale="log", yscale="log", xlabel=label, ylabel="build time (ms, median)")
         a.grid(True, which="both", alpha=0.3)
-    ax[0, 0].set_title(f"geometry: time against error (red star: default {default_tol:g} mm)")
-    ax[0, 1].set_title("the thinnest ligament as the mesh has it")
-    ax[0, 0].legend(fontsize=7)
-    return _png(fig)
+        _log_ticks(a)
+    axes[0].set_title("geometry: build time against the error of the mesh")
+    axes[1].set_title("the thinnest ligament as the mesh has it")
+    handles, labels = axes[0].get_legend_handles_labels()
+    handles.append(Line2D([], [], ls="", marker="*", color="gold", mec="k", mew=0.8, ms=15))
+    labels.append(f"default tolerance {default_tol:g} mm (symmetric)")
+    fig.legend(
+        handles,
+        labels,
+        loc="lower center",
+        bbox_to_anchor=(0.5, 0.01),
+        ncol=min(4, len(handles)),
+        title="strategy, part size (each point: one chord tolerance)",
+    )
+    return fig
 
 
 def model_pareto_png(res: dict) -> bytes:
     """Seconds per solve against force error, per method, with the formulas' tier."""
-    fig, ax = _fig(1, 2, w=5.6, h=4.2)
-    a = ax[0, 0]
-    for r in res["methods"]:
-        x = max(r["max_force_rel_error"], 1e-16)
-        a.plot(
-            x,
-            r["seconds_per_solve"],
-            "o",
-            ms=8,
-            label=f"{r['name']} ({r['success_rate']:.0%} within 1e-6)",
-        )
+    return _draw(_model_pareto, res)
+
+
+def _model_pareto(res):
+    fig, gs = _figure(12.4, 5.6, left=0.85, right=0.3, bottom=1.95, top=0.4)
+    g = gs(1, 2, wspace=0.25)
+    a, b = fig.add_subplot(g[0, 0]), fig.add_subplot(g[0, 1])
+    for k, r in enumerate(res["methods"]):
+        err, sec = r.get("max_force_rel_error"), r.get("seconds_per_solve")
+        lab = f"{r['name']} ({r['success_rate']:.0%} within 1e-6)"
+        if not (_finite(err) and _finite(sec)):
+            lab += ": no result"
+        x = max(err, 1e-16) if _finite(err) else np.nan
+        a.plot(x, sec if _finite(sec) else np.nan, "o", color=f"C{k}", ms=9, label=lab)
     a.axvline(1e-6, color="k", ls="--", lw=1)
+    a.text(
+        1e-6,
+        0.5,
+        " relative error 1e-6: the success threshold",
+        transform=a.get_xaxis_transform(),
+        rotation=90,
+        ha="left",
+        va="center",
+        fontsize=9,
+    )
     a.set(
         xscale="log",
         yscale="log",
         xlabel="largest force error over the sweep (relative; 1e-16 = the reference)",
         ylabel="seconds per solve",
-        title="fixed-gap G_n/G_s sweep, every method",
+        title=r"fixed-gap $G_n$, $G_s$ sweep: every method",
     )
-    a.legend(fontsize=7, loc="center left")
+    a.margins(x=0.08, y=0.1)
     a.grid(True, which="both", alpha=0.3)
-    b = ax[0, 1]
-    for f in res["formulas"]:
-        b.plot(max(f["abs_error"], 1e-16), f["seconds"], "s", ms=8, label=f["name"])
+    _log_ticks(a)
+    _legend(a, loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=2, title="method")
+    for k, f in enumerate(res["formulas"]):
+        err, sec = f.get("abs_error"), f.get("seconds")
+        x = max(err, 1e-16) if _finite(err) else np.nan
+        b.plot(x, sec if _finite(sec) else np.nan, "s", color=f"C{k}", ms=9, label=f["name"])
     b.set(
         xscale="log",
         yscale="log",
@@ -254,6 +578,8 @@ def model_pareto_png(res: dict) -> bytes:
         ylabel="seconds per evaluation",
         title="the analytic tier",
     )
-    b.legend(fontsize=7, loc="upper right")
+    b.margins(x=0.08, y=0.1)  # no marker on the frame
     b.grid(True, which="both", alpha=0.3)
-    return _png(fig)
+    _log_ticks(b)
+    _legend(b, loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=1, title="formula")
+    return fig
