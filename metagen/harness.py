@@ -12,14 +12,18 @@ Each experiment writes ``<out>/<name>/<experiment>.csv`` and ``.png`` (atomicall
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
+from .errors import ParameterError
 from .model import chain
 from .model import experiments as X
+from .model.equilibrium import time_budget
 from .model.params import ModelParams
-from .model.predict import DEFAULT_DELTAS
+from .model.predict import DEFAULT_DELTAS, _check_budget
+from .model.solve import check_method
 
 SNAP_FACTOR = 10.0  # a tilt jump this many times a typical step's change is a snap proper
 EXPERIMENTS = ("compression", "fixed_gap", "fixed_load", "large_torsion")
@@ -37,31 +41,43 @@ def run(
     large_phi_max: float = 3.0,
     large_steps: int = 100,
     progress=None,
+    time_budget_s: float | None = None,
 ) -> dict:
-    """Every experiment's data (no files). ``progress(stage, done, total)`` reports."""
+    """Every experiment's data (no files). ``progress(stage, done, total)`` reports.
+
+    ``time_budget_s``: the wall time all the experiments together may take (default
+    :func:`metagen.model.predict.default_time_budget`); where it runs out the solves stop,
+    their states say converged = False, and ``data["solver"]`` says so.
+    """
+    check_method(method)
+    d = DEFAULT_DELTAS if deltas is None else np.asarray(deltas, float)
+    if d.ndim != 1 or not len(d) or not np.isfinite(d).all() or (d < 0).any() or (d >= 1).any():
+        raise ParameterError("delta", list(np.atleast_1d(d)), "finite strains in [0, 1)")
+    budget_s = _check_budget(time_budget_s, p.l)
 
     def tick(stage):
         return (lambda k, n: progress(stage, k, n)) if progress else None
 
-    db, dc = chain.delta_b(p), chain.delta_c(p)
-    d_comp = np.round(np.linspace(0.0, 0.25, 101), 10)
-    free = X.compression(p, d_comp, clamped=False, method=method)
-    clamped = X.compression(p, d_comp, clamped=True, method=method)
-    A = X.twist_fit(p, free, dc)
-    if progress:
-        progress("compression", 1, 1)
-    d = DEFAULT_DELTAS if deltas is None else np.asarray(deltas, float)
-    tor = X.fixed_gap_torsion(p, d, method=method, progress=tick("fixed gap"))
-    gn_lim, gs_lim = X.exact_limits(p, d)
-    # fixed loads: the clamped compression's forces at a few pre-compressions
-    d_load = np.array([0.005, 0.01, 0.03, 0.08, 0.11, 0.12, 0.13, 0.15, 0.2])
-    forces = np.interp(d_load, d_comp, clamped.F)
-    load = X.fixed_load_torsion(p, forces, progress=tick("fixed load"))
-    big = X.large_torsion(
-        p, 0.13, phi_max=large_phi_max, steps=large_steps, progress=tick("large torsion")
-    )
+    with time_budget(budget_s) as budget:
+        db, dc = chain.delta_b(p), chain.delta_c(p)
+        d_comp = np.round(np.linspace(0.0, 0.25, 101), 10)
+        free = X.compression(p, d_comp, clamped=False, method=method)
+        clamped = X.compression(p, d_comp, clamped=True, method=method)
+        A = X.twist_fit(p, free, dc)
+        if progress:
+            progress("compression", 1, 1)
+        tor = X.fixed_gap_torsion(p, d, method=method, progress=tick("fixed gap"))
+        gn_lim, gs_lim = X.exact_limits(p, d)
+        # fixed loads: the clamped compression's forces at a few pre-compressions
+        d_load = np.array([0.005, 0.01, 0.03, 0.08, 0.11, 0.12, 0.13, 0.15, 0.2])
+        forces = np.interp(d_load, d_comp, clamped.F)
+        load = X.fixed_load_torsion(p, forces, progress=tick("fixed load"))
+        big = X.large_torsion(
+            p, 0.13, phi_max=large_phi_max, steps=large_steps, progress=tick("large torsion")
+        )
     return {
         "params": p,
+        "solver": {"method": method, "time_budget_s": budget_s, "timed_out": budget.hit},
         "delta_b": db,
         "delta_c": dc,
         "compression": {
@@ -216,7 +232,19 @@ def tables(data: dict) -> dict[str, list[dict]]:
             )
         )
     ]
-    return {"compression": comp, "fixed_gap": gap, "fixed_load": load, "large_torsion": big}
+    out = {"compression": comp, "fixed_gap": gap, "fixed_load": load, "large_torsion": big}
+    # a cell without a value is empty, never "nan" or "inf"
+    return {
+        name: [{k: _cell(v) for k, v in row.items()} for row in rows] for name, rows in out.items()
+    }
+
+
+def _cell(v):
+    if isinstance(v, (bool, np.bool_, int, np.integer)):
+        return v
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    return v
 
 
 def _draw(name: str, data: dict) -> bytes:
@@ -271,8 +299,18 @@ def summary(data: dict) -> dict:
     snaps = np.flatnonzero(b["snapped"])
     step = float(np.median(b["jump"][1:]))
     largest = float(b["jump"][snaps].max()) if len(snaps) else 0.0
-    return {
-        "twist_coefficient": data["compression"]["A"],
+    A = data["compression"]["A"]
+    solver = data.get("solver", {})
+    notes = []
+    if solver.get("timed_out"):
+        notes.append(
+            f"the time budget of {solver['time_budget_s']:g} s ran out: the solves after it "
+            "stopped, and say converged = false"
+        )
+    out = {
+        "twist_coefficient": A,
+        "timed_out": bool(solver.get("timed_out", False)),
+        "notes": notes,
         "large_torsion_normal_force_peaks_loading": len(load_idx),
         "large_torsion_peak_phi_rad": [float(phi[i]) for i in load_idx],
         "large_torsion_snap_phi_rad": [float(phi[i]) for i in snaps],
@@ -283,3 +321,5 @@ def summary(data: dict) -> dict:
         "large_torsion_min_F_s_N": float(np.min(b["Fs"][: q + 1])),
         "all_converged": bool(all(np.all(data[k]["converged"]) for k in EXPERIMENTS)),
     }
+    # no NaN for a reader: a number the run has no value for is None
+    return {k: [_cell(x) for x in v] if isinstance(v, list) else _cell(v) for k, v in out.items()}

@@ -180,7 +180,7 @@ def test_build_skips_the_model_for_very_tall_parts_and_says_so(tmp_path):
     res = run(
         "build",
         "--layers",
-        70,
+        201,
         "--force",
         "--no-png",
         "--format",
@@ -192,5 +192,5 @@ def test_build_skips_the_model_for_very_tall_parts_and_says_so(tmp_path):
     )
     assert res.exit_code == 0, res.output
     rep = json.loads((tmp_path / "part.json").read_text())
-    assert "skipped" in rep["prediction"] and "metagen predict" in rep["prediction"]["skipped"]
-    assert rep["printability"]["verdict"] == "error"  # 70 layers do not fit the Form 2
+    assert "skipped" in rep["prediction"] and "up to 200 layers" in rep["prediction"]["skipped"]
+    assert rep["printability"]["verdict"] == "error"  # 201 layers do not fit the Form 2

@@ -220,10 +220,10 @@ def test_api_strategy_errors_are_parameter_errors():
 
 
 def test_the_naive_baseline_fails_where_its_docstring_says():
-    assert "2 and 16 layers" in build.__doc__
-    with pytest.raises(GeometryError):
-        build(Design(layers=2, tolerance=0.1), strategy="naive")
-    assert build(Design(tolerance=0.1), strategy="naive").stats.genus == 49
+    assert "2, 16 and 17 layers" in build.__doc__
+    with pytest.raises(GeometryError, match="genus"):
+        build(Design(layers=2), strategy="naive")
+    assert build(Design(), strategy="naive").stats.genus == 49
 
 
 # -------------------------------------------------------------------- messages

@@ -86,9 +86,8 @@ def _predict(resolved, predict: bool) -> dict:
     d = resolved.design
     if d.layers > BUILD_PREDICTS_UP_TO:
         return {
-            "skipped": f"{d.layers} layers: the model's solves grow as "
-            f"layers^3, so build runs it up to {BUILD_PREDICTS_UP_TO}; "
-            "run metagen predict with the same options for it"
+            "skipped": f"{d.layers} layers: the model is solved and tested up to "
+            f"{BUILD_PREDICTS_UP_TO} layers, so it has no prediction for this part"
         }
     from ..model import predict as model_predict
 

@@ -214,6 +214,8 @@ def model_constants(design, given: dict):
         p = params_from_design(design, youngs=None if y is None else y[0])
         return p.with_overrides(**{n: v[0] for n, v in given.items() if n != "youngs"})
     except ParameterError as exc:
+        if exc.name == "layers":  # the user's design: more layers than the model takes
+            raise
         if exc.name in given:
             _, where, raw, unit = given[exc.name]
             raise ParameterError(where, raw, f"{exc.expected} (in {unit})") from exc
@@ -246,7 +248,9 @@ def resolve(opts: dict, *, printer: str | None = None, strict_model: bool = True
     prof = load_printer(printer) if printer is not None else None
     try:
         params, error = model_constants(design, given), None
-    except ModelUnavailable as exc:
+    except (ModelUnavailable, ParameterError) as exc:
+        if isinstance(exc, ParameterError) and exc.name != "layers":
+            raise
         if strict_model:
             raise
         params, error = None, str(exc)

@@ -125,6 +125,12 @@ def seed_patterns(l: int, m_wanted=()) -> np.ndarray:
     return np.array([[1.0] * m + [-1.0] * (l - m) for m in ms])
 
 
+def _mirror_symmetric(loading: Loading) -> bool:
+    """No travel held (other than zero) and no shear force applied: the problem is symmetric
+    under reversing every tilt."""
+    return not np.any(loading.travel)
+
+
 def global_minimum(p: ModelParams, loading: Loading, delta_guess, *, tol=1e-13) -> State:
     """Lowest-energy stable equilibrium of each problem, from every branch combination.
 
@@ -137,8 +143,16 @@ def global_minimum(p: ModelParams, loading: Loading, delta_guess, *, tol=1e-13) 
     # a held travel X asks for about m = l (1 + gamma / ((1 + e) sin th)) / 2 beams tilted +
     tilt = np.maximum(np.abs(mag[:, 0]), 1e-6)
     gam = loading.travel / p.h0 if loading.hold_travel else np.zeros(B)
-    m_want = np.unique(np.round(0.5 * l * (1.0 + gam / ((1.0 + e[:, 0]) * np.sin(tilt)))))
-    pats = seed_patterns(l, m_want[np.isfinite(m_want)].astype(int))
+    with np.errstate(all="ignore"):
+        m_want = np.round(0.5 * l * (1.0 + gam / ((1.0 + e[:, 0]) * np.sin(tilt))))
+    # a set, not np.unique: that would import numpy.ma (20 ms of a fresh process)
+    m_want = sorted({int(m) for m in np.clip(m_want[np.isfinite(m_want)], -1, l + 1)})
+    pats = seed_patterns(l, m_want)
+    if _mirror_symmetric(loading):
+        # with no shear held or applied, the mirror image of a state (all tilts reversed,
+        # the beams reordered) is an equilibrium of the same energy: m beams + and l - m
+        # beams + are the same seed, and ties keep the first, so the second need not run
+        pats = pats[pats.sum(axis=1) >= 0]
     theta_list = [mag * pat for pat in pats]
     e_list, P_list = [e] * len(pats), [P] * len(pats)
     d = np.atleast_1d(np.asarray(delta_guess, float))

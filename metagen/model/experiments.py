@@ -14,8 +14,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .chain import delta_b
-from .equilibrium import Loading, State, lengths
+from .chain import delta_b, uniform_state
+from .equilibrium import (
+    Loading,
+    State,
+    _kkt_system,
+    lengths,
+    newton,
+    out_of_time,
+)
 from .params import ModelParams
 from .solve import continue_from, solve
 
@@ -114,7 +121,28 @@ def compression(p: ModelParams, deltas, *, clamped: bool, method: str = "chain")
     quasi-static global minimum at each compression."""
     d = np.asarray(deltas, dtype=float)
     ld = Loading.gap(p, d, 0.0) if clamped else Loading.torsion_free(p, d)
-    st = solve(p, ld, method=method, delta_guess=d)
+    if not clamped and method == "chain" and len(d):
+        st = _torsion_free_minimum(p, ld, d)
+    else:
+        st = solve(p, ld, method=method, delta_guess=d)
+    return _compression_of(p, d, st, clamped)
+
+
+def _torsion_free_minimum(p: ModelParams, ld: Loading, d) -> State:
+    """The torsion-free global minimum in closed form: with the top free to turn every sign
+    pattern of the uniform buckled branch has the same energy, and the chain method keeps
+    the first, all beams tilted one way (the twist). The closed form is checked by one Newton
+    pass (it converges at once) and its stability; where either fails, the full search."""
+    theta, e, P = uniform_state(p, d, np.ones((len(d), p.l)))
+    st = newton(p, ld, theta, e, P, np.zeros(len(d)))
+    bad = np.flatnonzero(~st.stable)
+    if len(bad):
+        sub = Loading(ld.height[bad], ld.travel[bad], ld.hold_height, ld.hold_travel)
+        st = _merge(st, solve(p, sub, delta_guess=d[bad]), bad)
+    return st
+
+
+def _compression_of(p: ModelParams, d, st: State, clamped: bool) -> Compression:
     _, X = lengths(p, st.theta, st.e)
     gamma = X / p.h0
     F = p.n * st.P
@@ -166,14 +194,18 @@ def fit_moduli(p: ModelParams, deltas, phi, F_n, F_s):
 
 
 def fixed_gap_torsion(
-    p: ModelParams, deltas, phi=None, *, method: str = "chain", progress=None
+    p: ModelParams, deltas, phi=None, *, method: str = "chain", progress=None, start=None
 ) -> Torsion:
     """The paper's protocol: clamp at the pre-compression (the global minimum with gamma = 0),
-    then follow phi from 0 by continuation at the fixed gap; fit the moduli over phi."""
+    then follow phi from 0 by continuation at the fixed gap; fit the moduli over phi.
+
+    ``start``: the clamped states at ``deltas`` where the caller has solved them already.
+    """
     d = np.asarray(deltas, dtype=float)
     phi = phi_grid() if phi is None else np.asarray(phi, float)
     gammas = phi * p.mean_radius / p.h0
-    start = solve(p, Loading.gap(p, d, 0.0), method="chain", delta_guess=d)
+    if start is None:
+        start = solve(p, Loading.gap(p, d, 0.0), method="chain", delta_guess=d)
     loads = [Loading.gap(p, d, g) for g in gammas]
     path = follow(p, loads, start, method=method, progress=progress)
     F_n = path.F - path.F[0]
@@ -208,36 +240,76 @@ def _merge(full: State, part: State, idx) -> State:
     return State(**out, iterations=part.iterations, eig_floor=part.eig_floor)
 
 
+def _at_held_load(p: ModelParams, F0, gamma: float, st: State) -> tuple[State, np.ndarray]:
+    """The fixed-load state at shear ``gamma`` by Newton with the force itself held (the
+    fixed-gap equations with P given and the height unknown), continued from ``st``: one
+    batched solve where the secant on the gap needs several. Accepted (``ok``) where it is the
+    root the secant would find: the fixed-gap continuation from ``st`` to its gap lands on it,
+    stable; elsewhere (the force has no root on that branch) the caller uses the secant."""
+    ld = Loading.fixed_load(p, F0 / p.n, gamma)
+    cand = newton(p, ld, st.theta, st.e, st.P, st.S)
+    H, _ = lengths(p, cand.theta, cand.e)
+    ok = cand.converged & np.isfinite(H) & (H > 0.1 * p.h0) & (H <= p.h0)
+    gap_ld = Loading(np.where(ok, H, p.h0), ld.travel, True, True)
+    gap = newton(p, gap_ld, st.theta, st.e, st.P, st.S)
+    with np.errstate(invalid="ignore"):
+        same = np.abs(gap.theta - cand.theta).max(axis=1) <= 1e-7 * (
+            1.0 + np.abs(cand.theta).max(axis=1)
+        )
+    return gap, ok & gap.stable & same
+
+
+def _clamped_slope(p: ModelParams, st: State, d) -> np.ndarray:
+    """dF/d delta of the clamped (fixed-gap) states ``st`` at compressions ``d``: exact, from
+    the KKT system's sensitivity to the held height (J dz = k a0 e_H dH0, dH0 = -h0 ddelta)."""
+    ld = Loading.gap(p, d, 0.0)
+    with np.errstate(all="ignore"):
+        R, system = _kkt_system(p, ld, st.theta, st.e, st.P, st.S)
+        rhs = np.zeros_like(R)
+        rhs[:, 2 * p.l] = p.k * p.a0
+        dz = system.solve(rhs)
+    return -p.n * p.h0 * dz[:, 2 * p.l]
+
+
 def fixed_load_torsion(p: ModelParams, forces, phi=None, *, progress=None) -> dict:
     """Clamped under a fixed axial force F (N), then torsion at that force: the axial strain
     delta + delta_n and F_s against phi (Fig. 3a, b), and the moduli.
 
-    The gap follows the load: at each phi the compression is adjusted (secant iterations on
-    the fixed-gap equilibrium, continued from the previous one) until the axial force is F
-    again, so the path is the fixed-gap one with the plates free to move apart.
+    The gap follows the load: at each phi the compression is what gives the axial force F
+    again, on the fixed-gap equilibrium continued from the previous one, so the path is the
+    fixed-gap one with the plates free to move apart. Newton with the force held finds it
+    at once where the path is smooth; where the force has no root nearby (under load the gap
+    jumps: a snap), secant and bisection on the gap locate the jump.
     """
     F0 = np.asarray(forces, dtype=float)
     phi = phi_grid() if phi is None else np.asarray(phi, float)
     gammas = phi * p.mean_radius / p.h0
-    grid = np.linspace(0.0, 0.35, 701)
+    # the clamped curve only seeds the search (the states themselves are solved exactly)
+    grid = np.linspace(0.0, 0.35, 141)
     comp = compression(p, grid, clamped=True)
     mono = np.maximum.accumulate(comp.F)
-    d = np.interp(F0, mono, grid)  # the clamped compression at this force
+    d = np.interp(F0, mono, grid)  # about the clamped compression at this force
     st = solve(p, Loading.gap(p, d, 0.0), method="chain", delta_guess=d)
     B = len(F0)
     strain, Fs, resid = (np.zeros((len(phi), B)) for _ in range(3))
     conv, jumps = np.zeros((len(phi), B), bool), np.zeros((len(phi), B), bool)
     slope0 = np.gradient(mono, grid)
     for k, g in enumerate(gammas):
+        st_k, ok = _at_held_load(p, F0, g, st)
+        d = np.where(ok, 1.0 - lengths(p, st_k.theta, st_k.e)[0] / p.h0, d)
+        act = np.flatnonzero(~ok)
+        if len(act):  # the rest start from where they were, as the secant does
+            st_k = _merge(st_k, st.take(act), act)
         lo, hi = np.full(B, np.nan), np.full(B, np.nan)  # brackets: F(lo) < F0 < F(hi)
         d_prev, F_prev = d.copy(), np.full(B, np.nan)
-        ok, act = np.zeros(B, bool), np.arange(B)
-        st_k = st
-        for _ in range(60):  # only the loads not yet matched are solved again
+        located = np.zeros(B, bool)
+        for _ in range(60 if len(act) else 0):  # only the loads not yet matched, again
+            if out_of_time():
+                break
             sub = solve(p, Loading.gap(p, d[act], g), start=st.take(act))
             st_k = _merge(st_k, sub, act)
             err = p.n * st_k.P - F0
-            ok = np.abs(err) <= LOAD_RTOL * np.maximum(np.abs(F0), 1e-3)
+            ok = ok | (np.abs(err) <= LOAD_RTOL * np.maximum(np.abs(F0), 1e-3))
             lo = np.where(err < 0, np.fmax(lo, d), lo)
             hi = np.where(err > 0, np.fmin(hi, d), hi)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -249,7 +321,8 @@ def fixed_load_torsion(p: ModelParams, forces, phi=None, *, progress=None) -> di
             both = np.isfinite(lo) & np.isfinite(hi)
             out = both & ((step <= lo) | (step >= hi))
             step = np.where(out, 0.5 * (lo + hi), step)
-            done = ok | (both & (hi - lo < 1e-9))  # a jump located to 1e-9 in strain
+            located = both & (hi - lo < 1e-9)  # a jump located to 1e-9 in strain
+            done = ok | located
             if done.all():
                 break
             act = np.flatnonzero(~done)
@@ -257,15 +330,18 @@ def fixed_load_torsion(p: ModelParams, forces, phi=None, *, progress=None) -> di
             d[act] = step[act]
         st = st_k
         strain[k], Fs[k] = d, p.n * st.S
-        conv[k], resid[k] = st.stable, st.residual
+        # neither matched nor a located jump: the search was cut short (the time budget)
+        conv[k], resid[k] = st.stable & (ok | located), st.residual
         jumps[k] = ~ok  # the force has no root here: under load the gap jumps (a snap)
         if progress is not None:
             progress(k + 1, len(phi))
+        if k == 0:
+            st0 = st
     d0 = strain[0]
     dn = strain - d0
     # the paper rescales the quadratic coefficient of the strain by J / (A_s Y_eff h^2), with
-    # A_s Y_eff = dF / d delta at the operating point
-    stiff = np.interp(d0, grid, np.gradient(mono, grid))
+    # A_s Y_eff = dF / d delta at the operating point (the clamped state at phi = 0)
+    stiff = _clamped_slope(p, st0, d0)
     c = -(dn * phi[:, None] ** 2).sum(0) / (phi**4).sum()
     h = p.h0 * (1.0 - d0)
     G_n = c * stiff * h**2 / p.J / p.youngs
@@ -292,6 +368,19 @@ def cycle_phi(phi_max: float, steps: int) -> np.ndarray:
     return np.concatenate([q, q[::-1][1:], -q[1:], -q[::-1][1:]])
 
 
+def _path_derivative(y, phi):
+    """dy/dphi along a path in phi: central differences, except at the cycle's reversals
+    (where the neighbours on both sides have the same phi, so a central difference divides by
+    zero) and the ends, which take the one-sided difference from the step before."""
+    d = np.empty_like(y)
+    d[1:-1] = (y[2:] - y[:-2]) / np.where(phi[2:] != phi[:-2], phi[2:] - phi[:-2], np.nan)
+    d[0] = (y[1] - y[0]) / (phi[1] - phi[0])
+    d[-1] = (y[-1] - y[-2]) / (phi[-1] - phi[-2])
+    turn = 1 + np.flatnonzero(phi[2:] == phi[:-2])
+    d[turn] = (y[turn] - y[turn - 1]) / (phi[turn] - phi[turn - 1])
+    return d
+
+
 def large_torsion(
     p: ModelParams, delta: float = 0.13, phi_max: float = 3.0, steps: int = 150, progress=None
 ) -> dict:
@@ -305,11 +394,9 @@ def large_torsion(
     F = path.F[:, 0]
     Fs = path.Fs[:, 0]
     h = p.h0 * (1.0 - delta)
-    dphi = np.gradient(phi)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        dF = np.gradient(F) / dphi
-        G_n = h**2 / (2 * p.J) * np.gradient(dF) / dphi / p.youngs
-        G_s = p.mean_radius * h / p.J * np.gradient(Fs) / dphi / p.youngs
+    dF = _path_derivative(F, phi)
+    G_n = h**2 / (2 * p.J) * _path_derivative(dF, phi) / p.youngs
+    G_s = p.mean_radius * h / p.J * _path_derivative(Fs, phi) / p.youngs
     return {
         "delta": delta,
         "phi": phi,

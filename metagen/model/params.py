@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 
 import numpy as np
 
@@ -25,20 +26,63 @@ from ..errors import ParameterError
 from ..shape import hinge_gaps, s_of_u
 
 MM = 1e-3
-MAX_MODEL_LAYERS = 200  # the dense KKT solves grow as l^3: ~2.4 s at 64 layers, ~35 s at 200
-BUILD_PREDICTS_UP_TO = 64  # metagen build runs the model itself up to this many layers
+MAX_MODEL_LAYERS = 200  # beams per column the model is solved and tested for (0.15 s at 200)
+BUILD_PREDICTS_UP_TO = MAX_MODEL_LAYERS  # metagen build runs the model up to this many layers
 PAPER_K = 1331.0  # N/m, from the paper's pre-buckling compression
 PAPER_KB = 8.4e-4  # N m, calibrated to delta_b = 0.012
 PAPER_ALPHA = 0.54  # rad
 PAPER_R_MM = 4.7  # mm, the arms' distance from the beam's ends (= c in the paper)
 PAPER_Y = 3.63e6  # Pa, Elastic resin (bulk compression test)
 
+# The constants the model accepts, SI: {name: (lo, hi, unit)}, both ends included. Many
+# orders of magnitude around the paper's (k 1331 N/m, k_b 8.4e-4 N m, r 4.7 mm, Y 3.63 MPa):
+# far beyond any printable resin or rubber, but well inside double precision, so that no
+# product of them over- or underflows (a denormal k divided by zero; an arm of 1e150 mm
+# overflowed the Hessian). The names are ModelParams' fields; a CLI shows them in its units.
+MODEL_LIMITS = {
+    "k": (1e-6, 1e12, "N/m"),
+    "kb": (1e-18, 1e9, "N m"),
+    "alpha": (1e-6, math.pi / 4 - 1e-6, "rad"),
+    "r": (1e-9, 10.0, "m"),
+    "youngs": (1e2, 1e13, "Pa"),
+}
+# What sets the solver's difficulty is dimensionless: the energy over k a0^2 depends on the
+# constants only through these groups (and theta_c = pi/2 - 2 alpha, bounded through alpha).
+# {name: (lo, hi, formula, the constants that move it)}. Beyond 2 k_b/(k a0^2) ~ 1e3 (hinges
+# far stiffer than the beams are long: no porous column) or r ~ 3 a0 (arms beyond the beam)
+# the sheared column loses stability at nearly every step, and each loss costs a descent:
+# at the bounds a prediction takes ~3 s, and says where it did not converge.
+DIMENSIONLESS_LIMITS = {
+    "bending_ratio": (1e-16, 1e4, "2 k_b / (k a0^2)", ("kb", "k")),
+    "arm_ratio": (0.0, 25.0, "k r^2 / (k a0^2) = (r / a0)^2", ("r",)),
+}
+
+
+def _number(name, value, unit):
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not ok:
+        raise ParameterError(name, value, f"a finite number, in {unit}")
+
 
 def _positive(name, value, unit, allow_zero=False):
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or value < 0 or (value == 0 and not allow_zero):
+    _number(name, value, unit)
+    if value < 0 or (value == 0 and not allow_zero):
         raise ParameterError(
             name, value, f"a finite number {'>= 0' if allow_zero else '> 0'} {unit}"
+        )
+
+
+def _within(name, value):
+    """A model constant inside :data:`MODEL_LIMITS` (ParameterError naming the field)."""
+    lo, hi, unit = MODEL_LIMITS[name]
+    _number(name, value, unit)
+    if not lo <= value <= hi:
+        raise ParameterError(
+            name,
+            value,
+            f"a value in [{lo:.3g}, {hi:.3g}] {unit}",
+            "That range is the model's (metagen.model.params.MODEL_LIMITS): many orders of "
+            "magnitude around the paper's constants.",
         )
 
 
@@ -68,22 +112,43 @@ class ModelParams:
                 "layers",
                 self.l,
                 f"at most {MAX_MODEL_LAYERS} for the model",
-                "Its solves grow as layers^3 (about 35 s at 200).",
+                f"The model is solved and tested up to {MAX_MODEL_LAYERS} beams per column.",
             )
-        _positive("k", self.k, "N/m")
-        _positive("kb", self.kb, "N m")
-        _positive("arm_radius", self.r, "m")
-        _positive("youngs", self.youngs, "Pa")
         _positive("a0", self.a0, "m")
+        if not (0.0 < self.r_inner < self.r_outer):
+            raise ParameterError("r_inner", self.r_inner, f"a radius in (0, {self.r_outer})")
         a = self.alpha
-        if isinstance(a, bool) or not isinstance(a, (int, float)) or not (0.0 < a < math.pi / 4):
+        if isinstance(a, (int, float)) and not isinstance(a, bool) and not 0 < a < math.pi / 4:
             raise ParameterError(
                 "alpha",
                 a,
                 "an angle in (0, pi/4) rad, so that theta_c = pi/2 - 2 alpha lies in (0, pi/2)",
             )
-        if not (0.0 < self.r_inner < self.r_outer):
-            raise ParameterError("r_inner", self.r_inner, f"a radius in (0, {self.r_outer})")
+        for name in ("k", "kb", "alpha", "r", "youngs"):
+            _within(name, getattr(self, name))
+        self._check_groups()
+
+    def _check_groups(self):
+        """The dimensionless groups inside :data:`DIMENSIONLESS_LIMITS`; the error names the
+        constant to change (the one the user set, where one was set)."""
+        groups = {"bending_ratio": self.bending_ratio, "arm_ratio": (self.r / self.a0) ** 2}
+        for key, value in groups.items():
+            lo, hi, formula, movers = DIMENSIONLESS_LIMITS[key]
+            if lo <= value <= hi:
+                continue
+            set_by_user = [m for m in movers if self.source.get(m) == "override"]
+            name = (set_by_user or list(movers))[0]
+            others = " or ".join(m for m in movers if m != name)
+            err = ParameterError(
+                name,
+                getattr(self, name),
+                f"a value that keeps {formula} in [{lo:.3g}, {hi:.3g}] (here {value:.3g}, "
+                f"with a0 = {self.a0 * 1e3:.4g} mm)",
+                f"Change {name}{' (or ' + others + ')' if others else ''}: beyond that range "
+                "the column's equilibria are out of the solver's reach in double precision.",
+            )
+            err.group = key  # which dimensionless group, for the mapping's message
+            raise err
 
     @property
     def theta_c(self) -> float:
@@ -168,6 +233,13 @@ def _closing_ratio(design: Design) -> float:
 
 
 _PAPER_GEOMETRY: dict = {}
+
+
+@lru_cache(maxsize=1)
+def _paper_design() -> Design:
+    return Design()
+
+
 SHAPE_FIELDS = ("a", "b", "c", "pores", "r_outer", "r_inner", "pitch_z")  # what maps to k, kb
 
 
@@ -199,7 +271,7 @@ def extrapolation(design: Design) -> list[str]:
     """How this design departs from the calibration point (the paper's), beyond the stated
     tolerances: absolute for a and b, relative for lengths, exact for pores. Layers and Y
     enter the model directly and are not extrapolations."""
-    ref = _paper_geometry()["design"]
+    ref = _paper_design()
     far = []
     for key, tol in CALIBRATION_TOLERANCE.items():
         v, r = getattr(design, key), getattr(ref, key)
@@ -224,12 +296,12 @@ def params_from_design(design: Design, youngs: float | None = None) -> ModelPara
     an extrapolation by :func:`extrapolation` when far from it.
     """
     y = PAPER_Y if youngs is None else youngs
-    _positive("youngs", y, "Pa")
-    paper = _paper_geometry()
-    ref = paper["design"]
+    _within("youngs", y)
+    ref = _paper_design()
     if all(getattr(design, f) == getattr(ref, f) for f in SHAPE_FIELDS):
         ratio_k = ratio_b = ratio_q = 1.0  # the calibration point itself: exact
     else:
+        paper = _paper_geometry()  # measured once, and only when a design differs
         ratio_k = paper["compliance"] / _axial_compliance(design)
         ratio_b = _hinge_bending(design) / paper["bending"]
         ratio_q = _closing_ratio(design) / paper["closing"]
@@ -247,16 +319,47 @@ def params_from_design(design: Design, youngs: float | None = None) -> ModelPara
         "youngs": "paper" if youngs is None else "override",
         "extrapolation": far,
     }
-    return ModelParams(
-        n=design.pores,
-        l=design.layers,
-        a0=design.pitch_z * MM,
-        r_outer=design.r_outer * MM,
-        r_inner=design.r_inner * MM,
+    values = dict(
         k=PAPER_K * (y / PAPER_Y) * ratio_k,
         kb=PAPER_KB * (y / PAPER_Y) * ratio_b,
         alpha=alpha,
         r=design.c * MM,
-        youngs=y,
-        source=src,
+    )
+    try:
+        return ModelParams(
+            n=design.pores,
+            l=design.layers,
+            a0=design.pitch_z * MM,
+            r_outer=design.r_outer * MM,
+            r_inner=design.r_inner * MM,
+            youngs=y,
+            source=src,
+            **values,
+        )
+    except ParameterError as exc:
+        raise _mapping_error(exc, values, y, youngs is not None) from exc
+
+
+def _mapping_error(exc: ParameterError, values: dict, y: float, y_given: bool) -> ParameterError:
+    """A mapped constant outside the model's range: say that the mapping put it there (and
+    name Y where the user's Y alone moved k or k_b out: both scale with it)."""
+    name = exc.name
+    if name not in values:
+        return exc
+    lo, hi, unit = MODEL_LIMITS.get(name, (None, None, ""))
+    at_paper_y = values[name] * PAPER_Y / y if name in ("k", "kb") else values[name]
+    group = getattr(exc, "group", None)
+    if y_given and group is None and lo is not None and lo <= at_paper_y <= hi:
+        return ParameterError(
+            "youngs",
+            y,
+            f"a Young's modulus for which the mapped {name} = {values[name]:.3g} {unit} stays "
+            f"in [{lo:.3g}, {hi:.3g}] {unit} (k and k_b scale with Y)",
+        )
+    return ParameterError(
+        name,
+        values[name],
+        f"{exc.expected}; the mapping from this design's geometry left the model's range",
+        "The design is valid, but the model has no constants for it; set the constant by "
+        "hand to use the model anyway.",
     )

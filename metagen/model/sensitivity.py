@@ -43,10 +43,14 @@ def rows():
             "k": p.k,
             "kb": p.kb,
             "theta_c": p.theta_c,
-            "delta_b": chain.delta_b(p),
+            "delta_b": chain.delta_b(p),  # NaN where it never buckles: printed "nan"
             "delta_c": chain.delta_c(p),
             "windows": _windows(pr["regimes"]),
-            "peak": f"{pr['G_n_peak']['G_n_over_Y']:.3f} at {pr['G_n_peak']['delta']:.3f}",
+            "peak": (
+                f"{pr['G_n_peak']['G_n_over_Y']:.3f} at {pr['G_n_peak']['delta']:.3f}"
+                if pr["G_n_peak"]
+                else "-"
+            ),
             "extrapolation": "yes" if p.source["extrapolation"] else "no",
         }
 
