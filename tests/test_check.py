@@ -1,6 +1,7 @@
 """metagen check on meshes broken in known ways, and on our own part."""
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -100,3 +101,59 @@ def test_scaled_mesh_thickness_scales(tmp_path):
     code, out = check(save(box, tmp_path), "--json")
     assert json.loads(out)["checks"]["thinnest_wall_mm"] == pytest.approx(0.5, abs=1e-6)
     assert np.isfinite(json.loads(out)["checks"]["mesh"]["volume_mm3"])
+
+
+def check_quietly(path, *extra):
+    """check, failing if anything warns (pytest would otherwise swallow the warnings)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        code, out = check(path, *extra)
+    assert not caught, [str(w.message) for w in caught]
+    assert "Warning" not in out and "Traceback" not in out, out
+    return code, out
+
+
+def stl(path, tri):
+    """A binary STL written by hand (trimesh would warn about NaN corners itself)."""
+    tri = np.asarray(tri, dtype="<f4").reshape(-1, 3, 3)
+    rec = np.zeros(len(tri), dtype=[("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
+    rec["v"] = tri
+    path.write_bytes(b"\0" * 80 + np.uint32(len(tri)).tobytes() + rec.tobytes())
+    return path
+
+
+@pytest.mark.parametrize(
+    "content",
+    [
+        np.random.default_rng(0).bytes(4000),  # once: No module named 'charset_normalizer'
+        b"plain text\nin a file named .stl\n",  # once: cannot unpack non-iterable NoneType
+        b"",
+        b"solid empty\nendsolid empty\n",
+    ],
+)
+def test_garbage_named_stl_exits_2_with_a_reason(tmp_path, content):
+    path = tmp_path / "x.stl"
+    path.write_bytes(content)
+    code, out = check_quietly(path)
+    assert code == 2 and "FILE" in out and "an STL (binary or ASCII) or 3MF file" in out, out
+    assert "charset_normalizer" not in out and "NoneType" not in out
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_non_finite_vertices_exit_2_without_warnings(tmp_path, bad):
+    tri = trimesh.creation.box((10, 10, 10)).triangles.copy()
+    tri[0, 0, 0] = bad
+    code, out = check_quietly(stl(tmp_path / "nan.stl", tri))
+    assert code == 2 and "finite vertex coordinates" in out, out
+
+
+def test_a_single_triangle_is_one_open_body(tmp_path):
+    code, out = check_quietly(stl(tmp_path / "t.stl", [[[0, 0, 0], [1, 0, 0], [0, 1, 0]]]))
+    assert code == 1 and "1 triangles, 1 body" in out and "not watertight" in out, out
+
+
+def test_a_mesh_too_large_to_check_exits_1_and_says_so(tmp_path):
+    # few triangles, but each tens of mm across: the wall search's grid would need too much
+    tri = np.random.default_rng(1).uniform(0, 200, (5000, 3, 3))
+    code, out = check_quietly(stl(tmp_path / "big.stl", tri))
+    assert code == 1 and "too large to check" in out and "limit of" in out, out
