@@ -186,22 +186,40 @@ def check_mesh(stats: MeshStats, printer: PrinterProfile) -> tuple[list, list, d
     return errors, warnings, checks
 
 
+def _paper_hinge_mm() -> float:
+    """The thinnest ligament of the paper's printed part (0.327 mm, at the bore)."""
+    return Design().thinnest_ligament
+
+
 def ligament_findings(design: Design, printer: PrinterProfile) -> tuple[list, list, dict]:
-    """Errors and warnings from the analytic ligaments, circumferential and axial, both walls."""
+    """Errors and warnings from every thin feature the design has: the analytic ligaments
+    (circumferential and axial, both walls), the shell wall r_outer - r_inner and the clamps'
+    height; each is the width a slicer sees at its thinnest."""
     errors, warnings, found = [], [], {}
+    features = []
     for surface, lig in (("outer", design.ligaments_outer), ("inner", design.ligaments_inner)):
         for kind in ("circumferential", "axial"):
             w = getattr(lig, f"{kind}_hinge")
             found[f"{kind}_{surface}_mm"] = w
-            what = f"the thinnest {kind} ligament at the {surface} surface is {w:.3f} mm"
-            if w < printer.ligament_error:
-                errors.append(f"{what}, below the printer's minimum {printer.ligament_error:g} mm")
-            elif w < printer.ligament_warning:
-                warnings.append(
-                    f"{what}, below the recommended {printer.ligament_warning:g} mm"
-                    " (it may print, as the paper's 0.33 mm hinges did; check it)"
-                )
-    found["thinnest_mm"] = design.thinnest_ligament
+            features.append((f"the thinnest {kind} ligament at the {surface} surface", w, True))
+    shell = design.r_outer - design.r_inner
+    found["shell_wall_mm"] = shell
+    features.append(("the shell wall (r_outer - r_inner)", shell, False))
+    if design.clamps:
+        found["clamp_height_mm"] = design.clamp_height
+        features.append(("the O-ring clamps' height", design.clamp_height, False))
+    paper = _paper_hinge_mm()
+    for what, w, is_ligament in features:
+        text = f"{what} is {w:.3f} mm"
+        if w < printer.ligament_error:
+            errors.append(f"{text}, below the printer's minimum {printer.ligament_error:g} mm")
+        elif w < printer.ligament_warning:
+            if is_ligament and w >= paper - 1e-9:
+                hint = f" (the paper's {paper:.3f} mm hinges printed; check it)"
+            else:
+                hint = f" (thinner than the {paper:.3f} mm the paper printed: a test print first)"
+            warnings.append(f"{text}, below the recommended {printer.ligament_warning:g} mm{hint}")
+    found["thinnest_mm"] = min(w for _, w, _ in features)
     found["error_below_mm"] = printer.ligament_error
     found["warning_below_mm"] = printer.ligament_warning
     return errors, warnings, found

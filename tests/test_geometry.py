@@ -15,8 +15,10 @@ def test_default_part_invariants(paper, paper_build):
     assert s.genus == 49 == paper.expected_genus
     assert s.watertight and s.winding_consistent
     assert s.bodies == 1 and s.cavities == 0
-    assert s.bbox_min[2] == pytest.approx(-10.025 / 2 - 3, abs=1e-5)
-    assert s.bbox_max[2] == pytest.approx(40.1 + 10.025 / 2 + 3, abs=1e-5)
+    # the print frame: the base on the build plate, z = 0 .. total height
+    assert s.bbox_min[2] == 0.0
+    assert s.bbox_max[2] == pytest.approx(40.1 + 10.025 + 6, abs=1e-5)
+    assert paper_build.z_offset_mm == pytest.approx(10.025 / 2 + 3, abs=1e-6)
     # inscribed polygons: within the tolerance of the radius, never outside it
     for lo, hi in zip(s.bbox_min[:2], s.bbox_max[:2], strict=True):
         assert 12.5 - paper.tolerance - 1e-5 <= -lo <= 12.5 + 1e-5
@@ -141,8 +143,9 @@ def test_hinge_ligaments_measured_on_the_mesh(paper, paper_build, surface):
     lig = paper.ligaments_outer if surface == "outer" else paper.ligaments_inner
     uv, edges = _outline(paper_build.vertices, paper_build.faces, radius, paper.tolerance)
     pts = np.unique(edges)
-    # the two pores of the middle row at angles 0 and 45 degrees (row j = 1, z = 15.04)
-    z0 = 1.5 * paper.pitch_z
+    # the two pores of the middle row at angles 0 and 45 degrees (row j = 1, z = 15.04 in the
+    # design frame; the file is in the print frame)
+    z0 = 1.5 * paper.pitch_z + paper_build.z_offset_mm
     theta = uv[:, 0] / radius
 
     def near(phi, z, idx):

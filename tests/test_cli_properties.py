@@ -1,0 +1,172 @@
+"""Random designs and settings thrown at every command, through the CLI (hypothesis): no
+traceback, no hang, no bare NaN, nothing written on refusal, and a report that is true of the
+file as written (the STL is reloaded and measured again)."""
+
+import json
+import math
+import os
+import time
+
+import pytest
+import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from metagen.cli import app
+from metagen.printability import mesh_stats
+
+runner = CliRunner()
+HANG_S = 60.0  # far beyond any answer; a call this slow is a hang, not a slow answer
+QUICK = settings(
+    max_examples=int(os.environ.get("METAGEN_CLI_EXAMPLES", "10")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+
+
+def invoke(*args):
+    t0 = time.perf_counter()
+    res = runner.invoke(app, [str(a) for a in args])
+    assert time.perf_counter() - t0 < HANG_S, args
+    assert "Traceback" not in res.output, res.output
+    assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
+    return res
+
+
+def _num(lo, hi):
+    """Mostly plausible values, sometimes anything (NaN, inf, huge, negative)."""
+    return st.one_of(
+        st.floats(lo, hi),
+        st.floats(lo, hi),
+        st.floats(allow_nan=True, allow_infinity=True),
+        st.sampled_from(["nan", "-inf", "1e309", "abc", "0"]),
+    )
+
+
+design_flags = st.fixed_dictionaries(
+    {},
+    optional={
+        "--layers": st.one_of(st.integers(1, 8), st.integers(-3, 1000)),
+        "--a": _num(-0.4, 0.4),
+        "--b": _num(-0.3, 0.4),
+        "--c": _num(2.0, 5.5),
+        "--pores": st.one_of(st.integers(3, 14), st.integers(-2, 100)),
+        "--r-outer": _num(8.0, 20.0),
+        "--r-inner": _num(4.0, 11.0),
+        "--pitch-z": _num(6.0, 16.0),
+        "--clamp-height": _num(0.0, 6.0),
+        "--tolerance": _num(0.05, 0.3),
+    },
+)
+model_flags = st.fixed_dictionaries(
+    {},
+    optional={
+        "--k": st.one_of(st.floats(1e-3, 1e7), st.floats(-1e300, 1e300)),
+        "--kb": st.one_of(st.floats(1e-7, 1e-1), st.floats(-1.0, 1e300)),
+        "--alpha": st.floats(-1.0, 1.0),
+        "--arm-radius": st.one_of(st.floats(0.5, 20.0), st.floats(-1.0, 1e200)),
+        "--youngs": st.one_of(st.floats(0.5, 50.0), st.floats(-1.0, 1e300)),
+    },
+)
+
+
+def _args(flags: dict) -> list:
+    out = []
+    for k, v in flags.items():
+        out += [k, v]
+    return out
+
+
+def _walk(obj):
+    if isinstance(obj, dict):
+        for v in obj.values():
+            yield from _walk(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _walk(v)
+    else:
+        yield obj
+
+
+@QUICK
+@given(flags=design_flags, model=model_flags)
+def test_build_answers_any_design(tmp_path_factory, flags, model):
+    out = tmp_path_factory.mktemp("b")
+    res = invoke("build", *_args(flags), *_args(model), "--no-png", "--out", out / "o")
+    assert res.exit_code in (0, 1, 2), res.output
+    if res.exit_code != 0:
+        assert not (out / "o").exists(), res.output
+        return
+    assert "nan" not in res.output.lower()
+    rep = json.loads((out / "o" / "part.json").read_text())
+    for ext in ("stl", "3mf"):
+        mesh = trimesh.load(str(out / "o" / f"part.{ext}"), force="mesh", process=False)
+        mesh.merge_vertices(digits_vertex=6)
+        s = mesh_stats(mesh)
+        m = rep["mesh"]
+        assert (s.genus, s.bodies, s.cavities, s.watertight) == (
+            m["genus"],
+            m["bodies"],
+            m["cavities"],
+            m["watertight"],
+        ), ext
+        assert s.volume_mm3 == pytest.approx(m["volume_mm3"], rel=1e-6)
+        assert s.bbox_min[2] == 0.0
+    assert rep["printability"]["verdict"] in ("ok", "warning")
+    pr = rep["prediction"]
+    assert not any(isinstance(v, float) and not math.isfinite(v) for v in _walk(pr))
+    if "error" not in pr and "skipped" not in pr:
+        for key in ("delta_b", "delta_c", "twist_coefficient"):
+            assert pr[key] is not None or pr["reasons"][key]
+
+
+deltas = st.one_of(
+    st.none(),
+    st.sampled_from(["0:0.25:0.05", "0.13", "0,0.1,0.2", "0:1:0.0001", "-1", "2", "x", "0:0.1:0"]),
+    st.lists(st.floats(-0.5, 1.5), min_size=1, max_size=4).map(
+        lambda v: ",".join(f"{x:g}" for x in v)
+    ),
+)
+
+
+@QUICK
+@given(flags=design_flags, model=model_flags, delta=deltas)
+def test_predict_answers_any_design_and_constants(flags, model, delta):
+    extra = [] if delta is None else ["--delta", delta]
+    res = invoke("predict", "--json", *_args(flags), *_args(model), *extra)
+    assert res.exit_code in (0, 1, 2), res.output
+    if res.exit_code == 2:
+        assert res.output.startswith("metagen: error: invalid") or "Usage" in res.output
+        return
+    if res.exit_code == 1:
+        assert "metagen: error:" in res.output and "internal error" not in res.output
+        return
+    pr = json.loads(res.output)
+    assert not any(isinstance(v, float) and not math.isfinite(v) for v in _walk(pr))
+    for key in ("delta_b", "delta_c", "twist_coefficient"):
+        assert pr[key] is not None or pr["reasons"][key]
+    assert isinstance(pr["solver"]["converged"], bool)
+
+
+@settings(max_examples=3, deadline=None)
+@given(flags=design_flags)
+def test_the_harness_answers_any_design(tmp_path_factory, flags):
+    out = tmp_path_factory.mktemp("t")
+    res = invoke("test", *_args(flags), "--delta", "0:0.2:0.1", "--out", out / "o")
+    assert res.exit_code in (0, 1, 2), res.output
+    if res.exit_code == 0:
+        assert "nan" not in res.output.lower()
+        assert len(list((out / "o" / "part").iterdir())) == 8
+    else:
+        assert not (out / "o").exists() or not any((out / "o").rglob("*.csv"))
+
+
+@settings(max_examples=8, deadline=None)
+@given(blob=st.binary(max_size=400), suffix=st.sampled_from([".stl", ".3mf", ".STL"]))
+def test_check_answers_any_file(tmp_path_factory, blob, suffix):
+    path = tmp_path_factory.mktemp("c") / f"x{suffix}"
+    path.write_bytes(blob)
+    res = invoke("check", path)
+    assert res.exit_code in (1, 2), res.output
+    assert "metagen: error:" in res.output or "verdict" in res.output
