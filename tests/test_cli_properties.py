@@ -9,7 +9,7 @@ import time
 
 import pytest
 import trimesh
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
@@ -35,39 +35,57 @@ def invoke(*args):
 
 
 def _num(lo, hi):
-    """Mostly plausible values, sometimes anything (NaN, inf, huge, negative)."""
+    """Anything a user might type: NaN, inf, huge, negative, not a number."""
     return st.one_of(
-        st.floats(lo, hi),
         st.floats(lo, hi),
         st.floats(allow_nan=True, allow_infinity=True),
         st.sampled_from(["nan", "-inf", "1e309", "abc", "0"]),
     )
 
 
-design_flags = st.fixed_dictionaries(
-    {},
-    optional={
-        "--layers": st.one_of(st.integers(1, 8), st.integers(-3, 1000)),
-        "--a": _num(-0.4, 0.4),
-        "--b": _num(-0.3, 0.4),
-        "--c": _num(2.0, 5.5),
-        "--pores": st.one_of(st.integers(3, 14), st.integers(-2, 100)),
-        "--r-outer": _num(8.0, 20.0),
-        "--r-inner": _num(4.0, 11.0),
-        "--pitch-z": _num(6.0, 16.0),
-        "--clamp-height": _num(0.0, 6.0),
-        "--tolerance": _num(0.05, 0.3),
-    },
+PLAUSIBLE = {  # ranges where most designs are valid and many printable
+    "--layers": st.integers(1, 6),
+    "--a": st.floats(-0.3, 0.3),
+    "--b": st.floats(-0.2, 0.35),
+    "--c": st.floats(2.5, 4.8),
+    "--pores": st.integers(5, 12),
+    "--r-outer": st.floats(10.0, 15.0),
+    "--r-inner": st.floats(6.0, 9.0),
+    "--pitch-z": st.floats(8.0, 12.0),
+    "--clamp-height": st.floats(0.5, 5.0),
+    "--tolerance": st.floats(0.05, 0.2),
+}
+WILD = {
+    "--layers": st.integers(-3, 1000),
+    "--a": _num(-0.4, 0.4),
+    "--b": _num(-0.3, 0.4),
+    "--c": _num(2.0, 5.5),
+    "--pores": st.integers(-2, 100),
+    "--r-outer": _num(8.0, 20.0),
+    "--r-inner": _num(4.0, 11.0),
+    "--pitch-z": _num(6.0, 16.0),
+    "--clamp-height": _num(0.0, 6.0),
+    "--tolerance": _num(0.05, 0.3),
+}
+# two plausible draws to one wild one: the valid half of the space gets explored too
+design_flags = st.one_of(
+    st.fixed_dictionaries({}, optional=PLAUSIBLE),
+    st.fixed_dictionaries({}, optional=PLAUSIBLE),
+    st.fixed_dictionaries({}, optional=WILD),
 )
-model_flags = st.fixed_dictionaries(
-    {},
-    optional={
-        "--k": st.one_of(st.floats(1e-3, 1e7), st.floats(-1e300, 1e300)),
-        "--kb": st.one_of(st.floats(1e-7, 1e-1), st.floats(-1.0, 1e300)),
-        "--alpha": st.floats(-1.0, 1.0),
-        "--arm-radius": st.one_of(st.floats(0.5, 20.0), st.floats(-1.0, 1e200)),
-        "--youngs": st.one_of(st.floats(0.5, 50.0), st.floats(-1.0, 1e300)),
-    },
+model_flags = st.one_of(
+    st.just({}),
+    st.just({}),
+    st.fixed_dictionaries(
+        {},
+        optional={
+            "--k": st.one_of(st.floats(1e-3, 1e7), st.floats(-1e300, 1e300)),
+            "--kb": st.one_of(st.floats(1e-7, 1e-1), st.floats(-1.0, 1e300)),
+            "--alpha": st.floats(-1.0, 1.0),
+            "--arm-radius": st.one_of(st.floats(0.5, 20.0), st.floats(-1.0, 1e200)),
+            "--youngs": st.one_of(st.floats(0.5, 50.0), st.floats(-1.0, 1e300)),
+        },
+    ),
 )
 
 
@@ -95,6 +113,7 @@ def test_build_answers_any_design(tmp_path_factory, flags, model):
     out = tmp_path_factory.mktemp("b")
     res = invoke("build", *_args(flags), *_args(model), "--no-png", "--out", out / "o")
     assert res.exit_code in (0, 1, 2), res.output
+    event(f"build exit {res.exit_code}")
     if res.exit_code != 0:
         assert not (out / "o").exists(), res.output
         return
@@ -136,6 +155,7 @@ def test_predict_answers_any_design_and_constants(flags, model, delta):
     extra = [] if delta is None else ["--delta", delta]
     res = invoke("predict", "--json", *_args(flags), *_args(model), *extra)
     assert res.exit_code in (0, 1, 2), res.output
+    event(f"predict exit {res.exit_code}")
     if res.exit_code == 2:
         assert res.output.startswith("metagen: error: invalid") or "Usage" in res.output
         return
