@@ -390,14 +390,18 @@ def model_methods(quick: bool = False, progress=None) -> dict:
         else:
             dd, sub = d, slice(None)
         s0 = start.take(np.arange(len(d))[sub])
-        F, Fs, conv, sec, n = _follow(p, m, dd, gammas, s0)
-        err_F = np.abs(F - ref_F[:, sub]).max() / fscale
-        err_Fs = np.abs(Fs - ref_Fs[:, sub]).max() / fscale
-        gn, gs = X.fit_moduli(p, dd, phi, F - F[0], Fs)
-        err_G = np.abs(gn - gn_ref[sub]).max() / np.abs(gn_ref).max()
-        good = (np.abs(F - ref_F[:, sub]) <= 1e-6 * fscale) & (
-            np.abs(Fs - ref_Fs[:, sub]) <= 1e-6 * fscale
-        )
+        # --quick: the penalty variant (a quarter second a solve) walks the first 5 steps
+        K = 6 if quick and m == "nelder-mead-penalty" else len(gammas)
+        F, Fs, conv, sec, n = _follow(p, m, dd, gammas[:K], s0)
+        rF, rFs = ref_F[:K][:, sub], ref_Fs[:K][:, sub]
+        err_F = np.abs(F - rF).max() / fscale
+        err_Fs = np.abs(Fs - rFs).max() / fscale
+        if K == len(gammas):
+            gn, gs = X.fit_moduli(p, dd, phi, F - F[0], Fs)
+            err_G = np.abs(gn - gn_ref[sub]).max() / np.abs(gn_ref).max()
+        else:  # too short a path to fit the moduli over
+            err_G = None
+        good = (np.abs(F - rF) <= 1e-6 * fscale) & (np.abs(Fs - rFs) <= 1e-6 * fscale)
         rows.append(
             {
                 "name": m,
@@ -405,7 +409,7 @@ def model_methods(quick: bool = False, progress=None) -> dict:
                 "sweep_seconds": sec,
                 "solves": n,
                 "max_force_rel_error": float(max(err_F, err_Fs)),
-                "max_G_n_rel_error": float(err_G),
+                "max_G_n_rel_error": None if err_G is None else float(err_G),
                 "converged_rate": float(conv[1:].mean()),
                 "success_rate": float(good[1:].mean()),
             }
@@ -496,11 +500,17 @@ def format_model(res: dict) -> str:
     for r in res["methods"]:
         lines.append(
             f"  {r['name']:<20} {r['seconds_per_solve'] * 1e3:9.3f} "
-            f"{r['max_force_rel_error']:10.1e} {r['max_G_n_rel_error']:9.1e} "
-            f"{r['success_rate']:8.0%}"
+            f"{r['max_force_rel_error']:10.1e} "
+            + (
+                f"{r['max_G_n_rel_error']:9.1e} "
+                if r["max_G_n_rel_error"] is not None
+                else f"{'(short)':>9} "
+            )
+            + f"{r['success_rate']:8.0%}"
         )
     lines.append(
-        f"  chain is {res['speedup_vs_nelder_mead']:.0f}x faster than Nelder-Mead on the sweep"
+        f"  chain is {res['speedup_vs_nelder_mead']:.0f}x faster than Nelder-Mead per solve, "
+        "on the same sweep"
     )
     for f in res["formulas"]:
         lines.append(f"  {f['name']:<44} error {f['abs_error']:.2e}  ({f['seconds'] * 1e6:.1f} us)")

@@ -28,13 +28,13 @@ def bench(
 ):
     """Time the geometry (and model) against their baselines, side by side in one run."""
     with C.guard("benchmarking", {}):
+        import sys
+        import time
+
         from .. import bench as B
         from ..io import plots
         from ..io.atomic import write_into
         from ..io.report import csv_bytes, json_bytes
-
-        import sys
-        import time
 
         t0 = time.perf_counter()
 
