@@ -101,25 +101,8 @@ def _predict(resolved, predict: bool) -> dict:
         return {"error": f"{type(exc).__name__}: {' '.join(str(exc).split())}"}
 
 
+@C.with_options(C.DESIGN_OPTIONS, C.MODEL_OPTIONS)
 def build(
-    layers: C.Layers = None,
-    a: C.A = None,
-    b: C.B = None,
-    c: C.C = None,
-    min_beam: C.MinBeam = None,
-    pores: C.Pores = None,
-    r_outer: C.ROuter = None,
-    r_inner: C.RInner = None,
-    pitch_z: C.PitchZ = None,
-    clamp_height: C.ClampHeight = None,
-    clamps: C.Clamps = None,
-    tolerance: C.Tolerance = None,
-    template: C.Template = None,
-    k: C.K = None,
-    kb: C.KB = None,
-    alpha: C.Alpha = None,
-    arm_radius: C.ArmRadius = None,
-    youngs: C.Youngs = None,
     name: Annotated[
         str | None, typer.Option(help="Base name of the outputs.", show_default="part")
     ] = None,
@@ -146,9 +129,10 @@ def build(
         ),
     ] = True,
     printer: C.Printer = "form2-elastic",
+    *,
+    opts: dict,
 ):
     """Carve the part, check it will print, and write STL, 3MF, JSON and a PNG."""
-    opts = dict(locals())
     t_start = time.perf_counter()
     with C.guard("building the part", opts):
         from ..api import build as api_build

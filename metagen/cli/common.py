@@ -10,6 +10,8 @@ unexpected exception prints one line naming what failed and how to see the trace
 from __future__ import annotations
 
 import contextlib
+import functools
+import inspect
 import math
 import os
 import re
@@ -99,6 +101,63 @@ DESIGN_OPTS = (
     "tolerance",
 )
 MODEL_OPTS = ("k", "kb", "alpha", "arm_radius", "youngs")
+# the shared option groups a command can take, in --help order: (name, annotation, default)
+DESIGN_OPTIONS = (
+    ("layers", Layers, None),
+    ("a", A, None),
+    ("b", B, None),
+    ("c", C, None),
+    ("min_beam", MinBeam, None),
+    ("pores", Pores, None),
+    ("r_outer", ROuter, None),
+    ("r_inner", RInner, None),
+    ("pitch_z", PitchZ, None),
+    ("clamp_height", ClampHeight, None),
+    ("clamps", Clamps, None),
+    ("tolerance", Tolerance, None),
+    ("template", Template, None),
+)
+MODEL_OPTIONS = (
+    ("k", K, None),
+    ("kb", KB, None),
+    ("alpha", Alpha, None),
+    ("arm_radius", ArmRadius, None),
+    ("youngs", Youngs, None),
+)
+SWEEP_OPTIONS = (("delta", Deltas, None), ("method", Method, "chain"))
+
+
+def with_options(*groups):
+    """Give a command the shared option groups: typer sees them as the command's own
+    parameters (first in --help), the command gets every option's value in ``opts``.
+
+    A command is then ``@with_options(DESIGN_OPTIONS, MODEL_OPTIONS) def cmd(own..., opts)``:
+    its own options only, however many commands share the design's.
+    """
+
+    def deco(fn):
+        sig = inspect.signature(fn, eval_str=True)
+        own = [p for p in sig.parameters.values() if p.name != "opts"]
+        shared = [
+            inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=d, annotation=a)
+            for group in groups
+            for name, a, d in group
+        ]
+        own = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in own]
+
+        @functools.wraps(fn)
+        def command(**values):
+            return fn(**{p.name: values[p.name] for p in own}, opts=values)
+
+        params = shared + own
+        del command.__wrapped__  # typer reads the signature below, not the function's
+        command.__signature__ = sig.replace(parameters=params)
+        command.__annotations__ = {p.name: p.annotation for p in params}
+        return command
+
+    return deco
+
+
 # the user's names and units for the model's constants (the model works in SI)
 MODEL_FLAGS = {
     "k": ("--k", "k", 1.0, "N/m"),

@@ -76,31 +76,10 @@ def _sources(m: dict) -> str:
     return "/".join(kinds) if kinds else "paper"
 
 
-def predict(
-    layers: C.Layers = None,
-    a: C.A = None,
-    b: C.B = None,
-    c: C.C = None,
-    min_beam: C.MinBeam = None,
-    pores: C.Pores = None,
-    r_outer: C.ROuter = None,
-    r_inner: C.RInner = None,
-    pitch_z: C.PitchZ = None,
-    clamp_height: C.ClampHeight = None,
-    clamps: C.Clamps = None,
-    tolerance: C.Tolerance = None,
-    template: C.Template = None,
-    k: C.K = None,
-    kb: C.KB = None,
-    alpha: C.Alpha = None,
-    arm_radius: C.ArmRadius = None,
-    youngs: C.Youngs = None,
-    delta: C.Deltas = None,
-    method: C.Method = "chain",
-    json_out: C.Json = False,
-):
+@C.with_options(C.DESIGN_OPTIONS, C.MODEL_OPTIONS, C.SWEEP_OPTIONS)
+def predict(json_out: C.Json = False, *, opts: dict):
     """Predict delta_b, delta_c, the twist law and G_n, G_s over pre-compression (no mesh)."""
-    opts = dict(locals())
+    delta, method = opts["delta"], opts["method"]
     with C.guard("predicting", opts):
         from ..model import predict as model_predict
 
@@ -123,35 +102,18 @@ def predict(
             )
 
 
+@C.with_options(C.DESIGN_OPTIONS, C.MODEL_OPTIONS, C.SWEEP_OPTIONS)
 def test_harness(
-    layers: C.Layers = None,
-    a: C.A = None,
-    b: C.B = None,
-    c: C.C = None,
-    min_beam: C.MinBeam = None,
-    pores: C.Pores = None,
-    r_outer: C.ROuter = None,
-    r_inner: C.RInner = None,
-    pitch_z: C.PitchZ = None,
-    clamp_height: C.ClampHeight = None,
-    clamps: C.Clamps = None,
-    tolerance: C.Tolerance = None,
-    template: C.Template = None,
-    k: C.K = None,
-    kb: C.KB = None,
-    alpha: C.Alpha = None,
-    arm_radius: C.ArmRadius = None,
-    youngs: C.Youngs = None,
-    delta: C.Deltas = None,
-    method: C.Method = "chain",
     name: Annotated[
         str | None,
         typer.Option(help="Subfolder of --out for the results.", show_default="part"),
     ] = None,
     out: C.Out = Path("out"),
+    *,
+    opts: dict,
 ):
     """Run the paper's rheometer experiments on the model: CSV and PNG into OUT/NAME/."""
-    opts = dict(locals())
+    delta, method = opts["delta"], opts["method"]
     with C.guard("running the virtual experiments", opts):
         from .. import harness
 
