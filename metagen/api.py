@@ -90,8 +90,10 @@ def build(
 
     Raises ParameterError if it cannot fit the printer and PrintabilityError if it would not
     print, unless ``force``; GeometryError if the kernel fails. The ``naive`` strategy (the
-    benchmark's baseline) fails where a pore's equator lies in the plane where the clamps
-    are unioned, as at 2 and 16 layers of the paper's cell: it raises GeometryError there.
+    benchmark's baseline) fails wherever float rounding puts a half pore's equator edges
+    exactly in the plane where a clamp is unioned: for the paper's cell at the default
+    tolerance at 2, 16 and 17 layers (of 1-20; none of 1-8 at 0.1 mm), where it raises
+    GeometryError (the clamp union leaves half pores open: the genus is off).
     """
     from . import geometry
     from .io.meshfiles import as_trimesh
