@@ -1,9 +1,12 @@
 import os
 import sys
+import tempfile
 
 import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
+# the tests never read or fill the user's own FE cache
+os.environ["METAGEN_CACHE"] = tempfile.mkdtemp(prefix="metagen-test-cache-")
 
 from metagen.api import build  # noqa: E402
 from metagen.design import Design  # noqa: E402

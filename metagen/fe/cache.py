@@ -1,0 +1,99 @@
+"""A calibration cache keyed by the design and the FE settings (the only file writer here).
+
+The key is a SHA-256 of the design's fields, the mesh level and its size controls, the
+material and :data:`FE_VERSION` (bumped whenever the FE changes its numbers), so a second
+request for the same design costs a file read. A failed calibration raises before anything
+is written: nothing is cached but results.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import asdict, fields
+from pathlib import Path
+
+from ..design import Design
+from .analysis import LEVELS, FEAnalysis, FECalibration, MeshStats, Mode, calibrate
+from .contact import ContactGeometry
+from .elasticity import RESIN, Material
+from .geometry import MeshSize
+
+FE_VERSION = 1
+
+
+def cache_key(design: Design, level: str, material: Material = RESIN) -> str:
+    """Hex digest naming the calibration of ``design`` at ``level``."""
+    blob = json.dumps(
+        {
+            "fe_version": FE_VERSION,
+            "design": design.to_dict(),
+            "level": level,
+            "size": asdict(MeshSize().scaled(LEVELS[level])) if level in LEVELS else level,
+            "material": asdict(material),
+        },
+        sort_keys=True,
+        default=repr,
+    )
+    return hashlib.sha256(blob.encode()).hexdigest()[:32]
+
+
+def _analysis(d: dict | None) -> FEAnalysis | None:
+    if d is None:
+        return None
+    d = dict(d)
+    d["modes"] = tuple(
+        Mode(**{**m, **{k: tuple(m[k]) for k in ("ring_rotation", "beam_tilt")}})
+        for m in d["modes"]
+    )
+    mesh = dict(d["mesh"])
+    mesh["size_mm"] = tuple(mesh["size_mm"])
+    d["mesh"] = MeshStats(**mesh)
+    return FEAnalysis(**d)
+
+
+def from_dict(d: dict) -> FECalibration:
+    """Rebuild a calibration from :meth:`FECalibration.to_dict` (as stored)."""
+    keep = {f.name for f in fields(FECalibration)}
+    d = {k: v for k, v in d.items() if k in keep}
+    c = d.get("contact")
+    if c is not None:
+        c = ContactGeometry(**{**c, "hinge": tuple(c["hinge"]), "contact": tuple(c["contact"])})
+    return FECalibration(
+        design=d["design"],
+        result=_analysis(d["result"]),
+        coarser=_analysis(d.get("coarser")),
+        convergence=d.get("convergence"),
+        contact=c,
+        contact_error=d.get("contact_error"),
+        seconds=d.get("seconds", 0.0),
+    )
+
+
+def cached_calibrate(
+    design: Design, folder: str | os.PathLike, level: str = "default", **kw
+) -> tuple[FECalibration, bool]:
+    """The calibration from ``folder`` when there, else computed and stored there.
+
+    Returns (calibration, whether it came from the cache). An unreadable or stale entry is
+    recomputed and replaced."""
+    folder = Path(folder)
+    path = folder / f"fe-{cache_key(design, level, kw.get('material', RESIN))}.json"
+    if path.is_file():
+        try:
+            return from_dict(json.loads(path.read_text())), True
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # a torn or older entry: compute afresh
+    cal = calibrate(design, level, **kw)
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".fe-", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(cal.to_dict(), f, indent=1, sort_keys=True)
+        os.replace(tmp, path)  # atomic: a reader sees the old entry or the whole new one
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return cal, False

@@ -1,0 +1,247 @@
+"""Linear elasticity with P2-P0 elements: quadratic (isoparametric) tetrahedra, an element-
+constant pressure condensed out.
+
+The mixed form with a pressure p constant on each element and eliminated element by element
+gives the bilinear form
+
+    a(u, v) = int 2 mu eps(u) : eps(v) + sum_e lam |e| <div u>_e <div v>_e,
+
+with <.>_e the element mean: the volumetric term constrains only each element's mean dilation,
+so a nearly incompressible resin (nu = 0.49, lam = 49 mu) does not lock, and the matrix stays
+symmetric positive definite. The stress is sigma = 2 mu eps(u) + lam <div u>_e I.
+
+scikit-fem gives the reference element, its quadrature and (in :func:`skfem_stiffness`) the
+reference assembly; :class:`Assembler` is a vectorised assembly of the same forms (one einsum
+per chunk of elements, summed into a fixed block-sparse pattern) that a test checks against
+scikit-fem's to round-off. Dofs are interleaved: dof 3 i + k is node i's component k.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from skfem import ElementTetP2
+from skfem.quadrature import get_quadrature
+from skfem.refdom import RefTet
+
+from .errors import FESolveError
+
+_CHUNK = 8000  # elements per einsum chunk: bounds the (chunk, 30, 30) temporaries
+
+
+@dataclass(frozen=True)
+class Material:
+    """Isotropic linear elastic material; ``youngs`` in MPa (N/mm^2, with lengths in mm)."""
+
+    youngs: float = 3.63
+    poisson: float = 0.49
+
+    @property
+    def mu(self) -> float:
+        return self.youngs / (2.0 * (1.0 + self.poisson))
+
+    @property
+    def lam(self) -> float:
+        return self.youngs * self.poisson / ((1.0 + self.poisson) * (1.0 - 2.0 * self.poisson))
+
+
+RESIN = Material()
+
+
+def reference_gradients(order: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Gradients of the 10 P2 shape functions on the reference tetrahedron at the
+    quadrature points (from scikit-fem's element), shape (Q, 10, 3), and the weights."""
+    X, W = get_quadrature(RefTet, order)
+    el = ElementTetP2()
+    dN = np.stack([np.asarray(el.lbasis(X, i)[1]).T for i in range(10)], axis=1)
+    return dN, W
+
+
+class Assembler:
+    """Vectorised assembly of the P2-P0 stiffness and geometric stiffness on one mesh.
+
+    Precomputes the physical gradients at the quadrature points (with the curved elements'
+    own Jacobians) and the map of each element's node pairs into a block-sparse pattern.
+    """
+
+    def __init__(self, nodes: np.ndarray, tets: np.ndarray, order: int = 2):
+        self.nodes, self.tets = np.asarray(nodes, float), np.asarray(tets, np.int64)
+        self.n_nodes = len(self.nodes)
+        self.ndof = 3 * self.n_nodes
+        dNr, W = reference_gradients(order)
+        X = self.nodes[self.tets]  # (E, 10, 3)
+        J = np.einsum("eai,qaj->eqij", X, dNr)  # dx_i / dxi_j
+        det = np.linalg.det(J)
+        if not np.all(det > 0.0):
+            bad = int(np.sum(det <= 0.0))
+            raise FESolveError(
+                f"{bad} quadrature points of the mesh have a non-positive Jacobian (inverted "
+                "curved elements); mesh finer or with straight-sided elements"
+            )
+        Jinv = np.linalg.inv(J)
+        # grad N_a = J^-T grad_ref N_a
+        self.dN = np.einsum("eqji,qaj->eqai", Jinv, dNr)  # (E, Q, 10, 3)
+        self.wdet = det * W[None, :]  # (E, Q)
+        self.volumes = self.wdet.sum(axis=1)
+        # per element: int div(N_a e_i) = int dN_a/dx_i -> (E, 10, 3)
+        self.div = np.einsum("eq,eqai->eai", self.wdet, self.dN)
+        self._pattern()
+
+    @property
+    def volume(self) -> float:
+        return float(self.volumes.sum())
+
+    def _pattern(self) -> None:
+        """The node-pair (3x3 block) pattern and each element pair's slot in it."""
+        t = self.tets
+        rows = np.repeat(t, 10, axis=1).ravel()
+        cols = np.tile(t, (1, 10)).ravel()
+        key = rows * self.n_nodes + cols
+        uniq, slot = np.unique(key, return_inverse=True)
+        self._slot = slot.reshape(len(t), 100)
+        self._nb = len(uniq)
+        br, bc = np.divmod(uniq, self.n_nodes)
+        self._indptr = np.concatenate([[0], np.cumsum(np.bincount(br, minlength=self.n_nodes))])
+        self._indices = bc
+
+    def _blocks(self, elem_blocks) -> sp.csr_matrix:
+        """Sum element 3x3 node blocks, an iterator of (element slice, (e, 10, 10, 3, 3)),
+        into the pattern and return CSR."""
+        data = np.zeros((self._nb, 9))
+        for sl, blk in elem_blocks:
+            s = self._slot[sl].ravel()
+            b = blk.reshape(-1, 9)
+            for k in range(9):
+                data[:, k] += np.bincount(s, weights=b[:, k], minlength=self._nb)
+        bsr = sp.bsr_matrix(
+            (data.reshape(-1, 3, 3), self._indices, self._indptr),
+            shape=(self.ndof, self.ndof),
+        )
+        return bsr.tocsr()
+
+    def _chunks(self):
+        E = len(self.tets)
+        for s in range(0, E, _CHUNK):
+            yield slice(s, min(E, s + _CHUNK))
+
+    def stiffness(self, mat: Material) -> sp.csr_matrix:
+        """The P2-P0 stiffness (N/mm with mm and MPa)."""
+        mu, lam = mat.mu, mat.lam
+
+        def gen():
+            for sl in self._chunks():
+                dN, w, dv, vol = self.dN[sl], self.wdet[sl], self.div[sl], self.volumes[sl]
+                G = np.einsum("eq,eqai,eqbi->eab", w, dN, dN)
+                H = np.einsum("eq,eqaj,eqbi->eabij", w, dN, dN)  # d_j N_a d_i N_b
+                blk = mu * H
+                blk += mu * G[:, :, :, None, None] * np.eye(3)[None, None, None]
+                blk += (lam / vol)[:, None, None, None, None] * np.einsum("eai,ebj->eabij", dv, dv)
+                yield sl, blk
+
+        return self._blocks(gen())
+
+    def element_pressure(self, u: np.ndarray, mat: Material) -> np.ndarray:
+        """lam <div u>_e per element (the condensed pressure, tension positive)."""
+        U = u.reshape(-1, 3)[self.tets]  # (E, 10, 3)
+        return mat.lam * np.einsum("eai,eai->e", self.div, U) / self.volumes
+
+    def stress(self, u: np.ndarray, mat: Material) -> np.ndarray:
+        """Cauchy stress at the quadrature points, (E, Q, 3, 3), MPa."""
+        U = u.reshape(-1, 3)[self.tets]
+        grad = np.einsum("eqaj,eai->eqij", self.dN, U)  # du_i/dx_j
+        eps = 0.5 * (grad + np.swapaxes(grad, 2, 3))
+        p = self.element_pressure(u, mat)
+        return 2.0 * mat.mu * eps + p[:, None, None, None] * np.eye(3)
+
+    def geometric(self, u: np.ndarray, mat: Material) -> sp.csr_matrix:
+        """Geometric (initial-stress) stiffness of the state u: int sigma_ij dv_k/dx_i dw_k/dx_j."""
+        sig = self.stress(u, mat)
+
+        def gen():
+            eye = np.eye(3)[None, None, None]
+            for sl in self._chunks():
+                dN, w, s = self.dN[sl], self.wdet[sl], sig[sl]
+                g = np.einsum("eq,eqai,eqij,eqbj->eab", w, dN, s, dN)
+                yield sl, g[:, :, :, None, None] * eye
+
+        return self._blocks(gen())
+
+    def energy(self, K: sp.spmatrix, u: np.ndarray) -> float:
+        return 0.5 * float(u @ (K @ u))
+
+
+# --------------------------------------------------------------- scikit-fem's reference
+def skfem_basis(nodes: np.ndarray, tets: np.ndarray, order: int = 2):
+    """scikit-fem's vector P2 basis on the same (curved) mesh, and a map from its dofs to
+    ours (dof 3 i + k)."""
+    from scipy.spatial import cKDTree
+    from skfem import Basis, ElementVector, MeshTet2
+
+    mesh = MeshTet2(doflocs=np.asarray(nodes, float).T.copy(), t=np.asarray(tets).T.copy())
+    basis = Basis(mesh, ElementVector(ElementTetP2()), intorder=order)
+    _, node = cKDTree(nodes).query(basis.doflocs.T)
+    comp = np.zeros(basis.N, dtype=np.int64)
+    for dofs in (basis.nodal_dofs, basis.edge_dofs):  # (3, entities): row k is component k
+        for k in range(3):
+            comp[dofs[k]] = k
+    return basis, 3 * node + comp
+
+
+def skfem_stiffness(nodes: np.ndarray, tets: np.ndarray, mat: Material, order: int = 2):
+    """The P2-P0 stiffness assembled by scikit-fem's generic forms (the reference), in our dof
+    numbering."""
+    from skfem import Basis, BilinearForm, ElementTetP0, asm
+    from skfem.helpers import ddot, div, sym_grad
+
+    basis, to_ours = skfem_basis(nodes, tets, order)
+    p0 = Basis(basis.mesh, ElementTetP0(), intorder=order)
+
+    @BilinearForm
+    def shear(u, v, w):
+        return 2.0 * mat.mu * ddot(sym_grad(u), sym_grad(v))
+
+    @BilinearForm
+    def mixed(u, q, w):
+        return div(u) * q
+
+    @BilinearForm
+    def mass(p, q, w):
+        return p * q
+
+    B = asm(mixed, basis, p0)
+    M = asm(mass, p0).diagonal()
+    K = asm(shear, basis) + mat.lam * (B.T @ sp.diags(1.0 / M) @ B)
+    P = sp.csr_matrix(
+        (np.ones(basis.N), (to_ours, np.arange(basis.N))), shape=(3 * len(nodes), basis.N)
+    )
+    return (P @ K @ P.T).tocsr()
+
+
+def skfem_geometric(
+    nodes: np.ndarray, tets: np.ndarray, stress: np.ndarray, order: int = 2
+) -> sp.csr_matrix:
+    """The geometric stiffness int sigma_ij dv_k/dx_i dw_k/dx_j by scikit-fem's forms, for a
+    stress given at the quadrature points as (E, Q, 3, 3), in our dof numbering."""
+    from skfem import BilinearForm, asm
+
+    basis, to_ours = skfem_basis(nodes, tets, order)
+    sig = np.transpose(stress, (2, 3, 0, 1))  # scikit-fem's (3, 3, elements, points)
+
+    @BilinearForm
+    def geo(u, v, w):
+        # grad(u)[k, i] = du_k / dx_i
+        return np.einsum("ij...,ki...,kj...->...", w.sig, u.grad, v.grad)
+
+    KG = asm(geo, basis, sig=sig)
+    P = sp.csr_matrix(
+        (np.ones(basis.N), (to_ours, np.arange(basis.N))), shape=(3 * len(nodes), basis.N)
+    )
+    return (P @ KG @ P.T).tocsr()
+
+
+def closeness(A: sp.spmatrix, B: sp.spmatrix) -> float:
+    """max |A - B| / max |A|: agreement of two assemblies."""
+    D = (A - B).tocsr()
+    return float(np.abs(D.data).max(initial=0.0) / np.abs(A.tocsr().data).max())

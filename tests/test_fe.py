@@ -1,0 +1,214 @@
+"""The finite-element tier on coarse meshes: assembly against scikit-fem, the mesher and the
+elements against elasticity's closed forms, the buckling machinery against Euler-Timoshenko,
+the symmetry-reduced domain against a larger one, the paper's design, and failures that must
+be errors, never numbers."""
+
+import ast
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("gmsh")
+pytest.importorskip("skfem")
+
+from metagen.design import Design  # noqa: E402
+from metagen.errors import MetagenError  # noqa: E402
+from metagen.fe import (  # noqa: E402
+    REDUCED,
+    Domain,
+    FEError,
+    FESolveError,
+    MeshingError,
+    MeshSize,
+    analyze,
+    contact_geometry,
+)
+from metagen.fe import geometry as fe_geometry  # noqa: E402
+from metagen.fe.checks import euler_check, tube_check  # noqa: E402
+from metagen.fe.elasticity import (  # noqa: E402
+    RESIN,
+    Assembler,
+    closeness,
+    skfem_geometric,
+    skfem_stiffness,
+)
+from metagen.fe.geometry import mesh_bar, mesh_design  # noqa: E402
+from metagen.fe.solve import Constrained, Frames, compression  # noqa: E402
+
+FE = Path(__file__).resolve().parents[1] / "metagen" / "fe"
+CI_SIZE = MeshSize().scaled(2.0)  # coarser than the "coarse" level: CI-fast
+# domain checks: hinges resolved (3 elements across a whole ligament, so a domain that does
+# not split a hinge at its mid-plane resolves it as well as one that does), the rest coarse
+HINGES = MeshSize(across=3.0, h_min=0.12, h_max=6.0, curvature=2.5)
+
+
+@pytest.fixture(scope="module")
+def paper_fe():
+    return analyze(Design(), size=CI_SIZE)
+
+
+@pytest.fixture(scope="module")
+def one_layer_reduced():
+    return analyze(Design(layers=1), size=HINGES, domain=REDUCED, n_modes=1)
+
+
+def test_fe_imports_neither_geometry_nor_model():
+    for path in FE.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                mod = "." * node.level + (node.module or "")
+                assert not mod.startswith(("..geometry", "..model", "metagen.geometry")), path
+                assert not mod.startswith("metagen.model"), path
+
+
+def test_vectorised_assembly_matches_scikit_fem_to_round_off():
+    mesh = mesh_design(Design(), REDUCED, MeshSize(h_min=2.0, h_max=2.0), carve=False)
+    asm = Assembler(mesh.nodes, mesh.tets)
+    K = asm.stiffness(RESIN)
+    assert closeness(skfem_stiffness(mesh.nodes, mesh.tets, RESIN), K) < 1e-12
+    u = np.random.default_rng(0).normal(size=3 * mesh.n_nodes)
+    KG = asm.geometric(u, RESIN)
+    assert closeness(skfem_geometric(mesh.nodes, mesh.tets, asm.stress(u, RESIN)), KG) < 1e-12
+    # rigid motions carry no energy; the matrix is symmetric
+    rigid = np.cross([0.0, 0.0, 1.0], mesh.nodes).ravel() + np.tile([1.0, 2.0, 3.0], mesh.n_nodes)
+    assert np.abs(K @ rigid).max() < 1e-9 * np.abs(K.data).max()
+    assert abs(K - K.T).max() < 1e-12 * np.abs(K.data).max()
+
+
+def test_plain_tube_against_closed_forms():
+    """Y A / H with frictionless plates, G J / H with clamped ones. Both exact fields are at
+    most quadratic, so P2 holds them: what is left is the curved geometry's error, which
+    falls under refinement."""
+    d = Design()
+    coarse, fine = tube_check(d, 4.0), tube_check(d, 2.0)
+    for c in (coarse, fine):
+        assert abs(c.axial_error) < 0.01 and abs(c.torsion_error) < 0.01
+    assert abs(fine.axial_error) < abs(coarse.axial_error) / 3.0
+    assert abs(fine.axial_error) < 1e-5 and abs(fine.torsion_error) < 1e-5
+
+
+def test_straight_elements_converge_at_the_polygon_rate():
+    """Straight-sided P2 meshes of the tube see the inscribed polygon: the area error falls
+    as h^2 (so the curved elements' smaller error above is the geometry, not luck)."""
+    d = Design()
+    errs = []
+    for h in (4.0, 2.0):
+        mesh = mesh_design(d, REDUCED, MeshSize(h_min=h, h_max=h), curved=False, carve=False)
+        errs.append(abs(Assembler(mesh.nodes, mesh.tets).volume * 32 / _tube_volume(d) - 1))
+    assert errs[0] > 1e-4
+    rate = math.log2(errs[0] / errs[1])
+    assert 1.5 < rate < 3.0
+
+
+def _tube_volume(d: Design) -> float:
+    return math.pi * (d.r_outer**2 - d.r_inner**2) * d.total_height
+
+
+def test_buckling_against_euler_timoshenko():
+    bar = euler_check(radius=1.0, length=30.0, h=0.5)
+    assert abs(bar.error) < 0.015, bar
+    assert bar.load < bar.euler  # shear makes it softer than Euler's
+
+
+def _agree(small, big, tol=0.01):
+    for key in ("Yeff_over_Y", "Gs0_over_Y", "kb_N_m", "delta_b"):
+        a, b = small.quantities()[key], big.quantities()[key]
+        assert abs(a - b) / b < tol, (key, a, b)
+    assert small.mode_family.startswith("twist") and big.mode_family.startswith("twist")
+
+
+@pytest.mark.slow  # 43 s here: the hinge-resolving mesh of twice the domain
+def test_reduced_domain_matches_a_larger_one(one_layer_reduced):
+    """1/(4n) of the part (a pore's to a beam's mid-plane, upper half) against 1/(2n) (pore
+    to pore, upper half): the beam's mid-plane, where the twist antimirrors, is then inside."""
+    big = analyze(Design(layers=1), size=HINGES, domain=Domain(0, 2, True), n_modes=1)
+    _agree(one_layer_reduced, big)
+    assert one_layer_reduced.mode_family == big.mode_family  # the same parity comes lowest
+
+
+@pytest.mark.slow
+def test_reduced_domain_matches_the_full_height(one_layer_reduced):
+    """The mid-height plane (through a pore row for one layer) against the full height."""
+    big = analyze(Design(layers=1), size=HINGES, domain=Domain(0, 1, False), n_modes=1)
+    _agree(one_layer_reduced, big)
+
+
+def test_paper_design(paper_fe):
+    r = paper_fe
+    assert abs(r.Yeff_over_Y - 0.095) / 0.095 < 0.10
+    assert r.k_N_per_m == pytest.approx(r.axial_N_per_m * 4 / 8)
+    lowest = r.modes[0]
+    assert lowest.is_twist and lowest.delta == r.delta_b and r.mode_family == lowest.family
+    assert lowest.end_ring_ratio < 0.1  # the end rings stay, the interior ones turn
+    assert max(abs(t) for t in lowest.beam_tilt) > 0  # so the beams tilt
+    assert 0.001 < r.delta_b < 0.02 and 1e-4 < r.kb_N_m < 2e-3
+    assert abs(r.mesh.volume_error) < 3e-3
+    assert r.mesh.dofs > 0 and r.seconds["total"] > 0 and r.peak_memory_mb > 0
+
+
+def test_contact_geometry_from_the_contour():
+    g = contact_geometry(Design())
+    assert 0.0 < g.theta_c < 0.5 * math.pi
+    assert g.alpha == pytest.approx(0.5 * (0.5 * math.pi - g.theta_c))
+    assert 0.5 < g.arm_radius_mm < 10.0
+    with pytest.raises(FEError, match="no teeth"):
+        contact_geometry(Design(a=0.0, b=0.0, c=3.0))
+
+
+def test_unmeshable_design_is_an_error_with_a_reason():
+    d = Design()
+    nearly_touching = dataclasses.replace(d, c=d._c_max() - 1e-4)
+    with pytest.raises(MeshingError, match="thinnest ligament") as err:
+        analyze(nearly_touching, size=CI_SIZE)
+    assert isinstance(err.value, MetagenError) and err.value.exit_code == 1
+    with pytest.raises(MeshingError, match="does not tile"):
+        mesh_design(d, Domain(0, 3, True))
+
+
+def test_mesher_failure_is_an_error_with_a_reason(monkeypatch):
+    def fail(gmsh, size, curved, what):
+        raise MeshingError(f"gmsh could not mesh {what}: Invalid boundary mesh (overlapping)")
+
+    monkeypatch.setattr(fe_geometry, "_generate", fail)
+    with pytest.raises(MeshingError, match="could not mesh"):
+        analyze(Design(), size=CI_SIZE)
+
+
+def test_singular_solve_is_an_error_not_a_number():
+    # frictionless plates hold a bar only axially: it can slide and spin
+    mesh = mesh_bar(1.0, 10.0, 1.0)
+    K = Assembler(mesh.nodes, mesh.tets).stiffness(RESIN)
+    with pytest.raises(FESolveError, match="singular") as err:
+        Constrained(Frames(mesh, K), compression(1.0, plates="frictionless")).solve()
+    assert err.value.exit_code == 1
+
+
+def test_cache_round_trip_and_key(tmp_path, monkeypatch, paper_fe):
+    from metagen.fe import FECalibration, cache, cache_key, cached_calibrate
+
+    calls = []
+
+    def fake(design, level="default", **kw):
+        calls.append(level)
+        return FECalibration(design.to_dict(), paper_fe, None, None, contact_geometry(design))
+
+    monkeypatch.setattr(cache, "calibrate", fake)
+    d = Design()
+    first, hit1 = cached_calibrate(d, tmp_path, "coarse")
+    second, hit2 = cached_calibrate(d, tmp_path, "coarse")
+    assert (hit1, hit2) == (False, True) and calls == ["coarse"]
+    assert second == first and second.constants == first.constants
+    assert cache_key(d, "coarse") != cache_key(dataclasses.replace(d, c=4.6), "coarse")
+    assert cache_key(d, "coarse") != cache_key(d, "default")
+
+
+def test_nothing_is_cached_when_the_calibration_fails(tmp_path):
+    from metagen.fe import cached_calibrate
+
+    d = Design()
+    with pytest.raises(MeshingError):
+        cached_calibrate(dataclasses.replace(d, c=d._c_max() - 1e-4), tmp_path, "coarse")
+    assert not list(tmp_path.iterdir())
