@@ -44,7 +44,16 @@ FORBIDDEN = {
     "io": ("typer", "..cli"),
     "printability.py": ("typer", "manifold3d", ".geometry", ".model"),
     "api.py": ("typer", ".cli"),
-    "fe": ("trimesh", "manifold3d", "matplotlib", "typer", "..geometry", "..model", "..io", "..cli"),
+    "fe": (
+        "trimesh",
+        "manifold3d",
+        "matplotlib",
+        "typer",
+        "..geometry",
+        "..model",
+        "..io",
+        "..cli",
+    ),
     "calibration.py": ("typer", ".cli", ".geometry", ".io"),
 }
 

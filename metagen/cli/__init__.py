@@ -15,6 +15,7 @@ import typer
 from . import common
 from .bench import bench
 from .build import build
+from .calibrate import calibrate
 from .check import check
 from .predict import predict, test_harness
 
@@ -65,6 +66,7 @@ app.command()(predict)
 app.command("test")(test_harness)
 app.command()(check)
 app.command()(bench)
+app.command()(calibrate)
 
 
 def main():

@@ -94,7 +94,7 @@ def _predict(resolved, predict: bool) -> dict:
     try:
         if resolved.params is None:
             return {"error": resolved.model_error}
-        return model_predict(resolved.params).to_dict()
+        return C.attach_tier(model_predict(resolved.params).to_dict(), resolved.tier)
     except Exception as exc:  # the part is still good: say what the model could not do
         if C.DEBUG["on"]:
             raise

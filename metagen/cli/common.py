@@ -21,6 +21,7 @@ from typing import Annotated
 
 import typer
 
+from ..calibration import SOURCES
 from ..errors import MetagenError, ParameterError
 
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
@@ -71,6 +72,16 @@ KB = Annotated[
 Alpha = Annotated[float | None, _opt(help="Arm spread alpha, rad (paper 0.54).", default="mapped")]
 ArmRadius = Annotated[float | None, _opt(help="Arm distance r, mm (paper 4.7).", default="mapped")]
 Youngs = Annotated[float | None, _opt(help="Young's modulus Y, MPa.", default="3.63")]
+Constants = Annotated[
+    str | None,
+    _opt(
+        "--constants",
+        help="Where the model's constants come from: paper, mapped (rules of thumb), fe "
+        "(finite elements of this design), fe-anchored (the paper's times FE(design) / "
+        "FE(paper's design)), auto (fe-anchored when both are cached, else mapped).",
+        default="auto",
+    ),
+]
 Deltas = Annotated[
     str | None,
     _opt(
@@ -118,6 +129,7 @@ DESIGN_OPTIONS = (
     ("template", Template, None),
 )
 MODEL_OPTIONS = (
+    ("constants", Constants, None),
     ("k", K, None),
     ("kb", KB, None),
     ("alpha", Alpha, None),
@@ -262,16 +274,18 @@ def user_constants(opts: dict, template_model: dict, template_path) -> dict:
     return given
 
 
-def model_constants(design, given: dict):
-    """Model constants: mapped from the design, then the user's (see :func:`user_constants`).
-    A rejection of a user's value names it as the user wrote it; a rejection of a mapped one
-    is :class:`ModelUnavailable`."""
-    from ..model import params_from_design
+def model_constants(design, given: dict, source: str = "auto"):
+    """Model constants: from ``source`` (the tiers of :mod:`metagen.calibration`), then the
+    user's (see :func:`user_constants`). A rejection of a user's value names it as the user
+    wrote it; a rejection of a mapped or calibrated one is :class:`ModelUnavailable`.
+    Returns (ModelParams, the tier's info)."""
+    from ..calibration import params_for
 
     y = given.get("youngs")
     try:
-        p = params_from_design(design, youngs=None if y is None else y[0])
-        return p.with_overrides(**{n: v[0] for n, v in given.items() if n != "youngs"})
+        p, info = params_for(design, source, youngs=None if y is None else y[0])
+        over = {n: v[0] for n, v in given.items() if n != "youngs"}
+        return (p.with_overrides(**over) if over else p), info
     except ParameterError as exc:
         if exc.name == "layers":  # the user's design: more layers than the model takes
             raise
@@ -304,10 +318,20 @@ def resolve(opts: dict, *, printer: str | None = None, strict_model: bool = True
         _, meta, tmodel = load_template(template)
         path = find(template)
     given = user_constants(opts, tmodel, path)
+    source = opts.get("constants") or tmodel.get("constants") or "auto"
+    if source not in SOURCES:
+        where = "--constants" if opts.get("constants") else f"model.constants in {path}"
+        raise ParameterError(where, source, "one of " + ", ".join(SOURCES))
     prof = load_printer(printer) if printer is not None else None
+    info = {"requested": source, "used": source, "hint": None}
+    if source in ("fe", "fe-anchored"):
+        announce(
+            f"calibrating by finite elements ({source}); about half a minute a design, "
+            "cached afterwards"
+        )
     try:
-        params, error = model_constants(design, given), None
-    except (ModelUnavailable, ParameterError) as exc:
+        (params, info), error = model_constants(design, given, source), None
+    except MetagenError as exc:  # the mapping's range, the model's layers, the FE tier
         if isinstance(exc, ParameterError) and exc.name != "layers":
             raise
         if strict_model:
@@ -315,7 +339,29 @@ def resolve(opts: dict, *, printer: str | None = None, strict_model: bool = True
         params, error = None, str(exc)
     out = Resolved(design, params, meta, prof)
     out.model_error = error
+    out.tier = info
     return out
+
+
+def attach_tier(pr: dict, info: dict) -> dict:
+    """Say in a prediction which tier gave its constants (``model.source.constants``), what
+    the calibration was, and the hint when there was none."""
+    m = pr.setdefault("model", {})
+    m.setdefault("source", {})["constants"] = info.get("used")
+    m["constants_requested"] = info.get("requested")
+    if info.get("calibration") is not None:
+        m["calibration"] = info["calibration"]
+    if info.get("anchor") is not None:
+        m["anchor"] = info["anchor"]
+    if info.get("hint"):
+        m["hint"] = info["hint"]
+    return pr
+
+
+def announce(text: str) -> None:
+    """A line for a terminal's stderr about work that will take a while; nothing otherwise."""
+    if sys.stderr.isatty():
+        typer.echo(f"metagen: {text}", err=True)
 
 
 def check_name(name: str) -> None:

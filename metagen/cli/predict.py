@@ -65,13 +65,35 @@ def prediction_lines(pr: dict) -> list[tuple[str, str]]:
             f"{C.fmt(sv.get('largest_tilt_jump_at_a_loss_rad'), '.3f')} rad)",
         )
     )
+    cal = m.get("calibration")
+    if cal:
+        conv = cal.get("convergence") or {}
+        rows.append(
+            (
+                "calibration",
+                f"FE, mesh {cal['level']} ({cal['mesh']['dofs']} dofs"
+                f"{', cached' if cal.get('cached') else ''}): Y_eff/Y {cal['Yeff_over_Y']:.4f}, "
+                f"G_s(0)/Y {cal['Gs0_over_Y']:.2e}, linear twist buckling delta_b "
+                f"{C.fmt(cal.get('delta_b_fe'), '.4f')}"
+                + (
+                    f"; change against the coarser mesh: Y_eff {conv['Yeff_over_Y']:.1%}, "
+                    f"k_b {conv['kb_N_m']:.1%}"
+                    if conv
+                    else ""
+                ),
+            )
+        )
     for note in pr.get("notes", []):
         rows.append(("note", note))
+    if m.get("hint"):
+        rows.append(("hint", m["hint"]))
     return rows
 
 
 def _sources(m: dict) -> str:
     src = m.get("source", {})
+    if src.get("constants") not in (None, "mapped"):
+        return src["constants"]
     kinds = sorted({str(v).split(":")[0] for k, v in src.items() if k in ("k", "kb", "alpha", "r")})
     return "/".join(kinds) if kinds else "paper"
 
@@ -83,8 +105,9 @@ def predict(json_out: C.Json = False, *, opts: dict):
     with C.guard("predicting", opts):
         from ..model import predict as model_predict
 
-        params = C.resolve(opts).params
-        pr = model_predict(params, C.parse_deltas(delta), method=method).to_dict()
+        resolved = C.resolve(opts)
+        pr = model_predict(resolved.params, C.parse_deltas(delta), method=method).to_dict()
+        C.attach_tier(pr, resolved.tier)
         if json_out:
             from ..io.report import json_bytes
 
@@ -138,9 +161,14 @@ def test_harness(
                 )
 
             data = harness.run(resolved.params, method=method, deltas=deltas, progress=progress)
+        tier = resolved.tier.get("used")
         files = harness.write(data, Path(out) / name)
         summ = harness.summary(data)
         rows = [
+            (
+                "constants",
+                tier + (f" ({resolved.tier['hint']})" if resolved.tier.get("hint") else ""),
+            ),
             (
                 "twist",
                 "phi = " + C.fmt(summ["twist_coefficient"], ".3f") + " sqrt(delta - delta_b)"

@@ -32,6 +32,7 @@ FLOAT_KEYS = {
 INT_KEYS = {"layers", "pores"}
 BOOL_KEYS = {"clamps"}
 MODEL_KEYS = {"k": "N/m", "kb": "N m", "alpha": "rad", "arm_radius": "mm", "youngs": "MPa"}
+MODEL_TEXT_KEYS = {"constants"}  # where the constants come from: paper, mapped, fe, ...
 
 
 def resolve(name_or_path: str, folder: Path = TEMPLATE_DIR, what: str = "template") -> Path:
@@ -96,13 +97,16 @@ def load_template(name_or_path: str) -> tuple[dict, dict, dict]:
             if not isinstance(value, dict):
                 raise ParameterError(f"model in {path}", value, "a [model] table")
             for k in value:
-                if k not in MODEL_KEYS:
+                if k not in MODEL_KEYS and k not in MODEL_TEXT_KEYS:
                     raise ParameterError(
                         f"key 'model.{k}' in {path}",
                         value[k],
-                        f"one of: {', '.join(sorted(MODEL_KEYS))}",
+                        f"one of: {', '.join(sorted([*MODEL_KEYS, *MODEL_TEXT_KEYS]))}",
                     )
-            model = {k: _typed(path, f"model.{k}", v, float) for k, v in value.items()}
+            model = {
+                k: _typed(path, f"model.{k}", v, str if k in MODEL_TEXT_KEYS else float)
+                for k, v in value.items()
+            }
         elif key in FLOAT_KEYS:
             design[key] = _typed(path, key, value, float)
         elif key in INT_KEYS:

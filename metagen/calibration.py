@@ -1,0 +1,193 @@
+"""Where the spring model's constants come from: the tiers, and the choice between them.
+
+- ``paper``: the paper's calibrated constants (k 1331 N/m, k_b 8.4e-4 N m, alpha 0.54 rad,
+  r 4.7 mm), exact for its design only;
+- ``mapped``: :func:`metagen.model.params_from_design`, the paper's constants scaled by rules
+  of thumb (axial compliance, hinge width cubed, throat ratio, r = c);
+- ``fe``: the finite-element tier's own constants for this design (:mod:`metagen.fe`): k and
+  k_b from the linear compression and torsion of the clamped part, theta_c (alpha) and r from
+  the contour's contact geometry;
+- ``fe-anchored``: the paper's constants times the FE ratio of this design to the paper's
+  (the paper's experiment stays the anchor, FE carries the change of shape);
+- ``auto`` (the default): ``fe-anchored`` when calibrations of this design and of the paper's
+  are both in the cache, else ``mapped``, with a one-line hint.
+
+The FE results are cached in the user's cache folder (``$METAGEN_CACHE``, else
+``$XDG_CACHE_HOME/metagen``, else ``~/.cache/metagen``), keyed by the design and the FE
+settings, so a second request costs a file read.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import replace
+from pathlib import Path
+
+from .design import Design
+from .errors import MetagenError
+
+SOURCES = ("auto", "paper", "mapped", "fe", "fe-anchored")
+LEVELS = ("coarse", "default", "fine")
+FE_YOUNGS_PA = 3.63e6  # the FE tier's resin (metagen.fe.elasticity.RESIN, 3.63 MPa)
+HINT = "metagen calibrate with the same options gives constants from mechanics (FE)"
+
+
+class CalibrationUnavailable(MetagenError):
+    """The FE tier has no constants for this design (see the message for why)."""
+
+    exit_code = 1
+
+
+def cache_dir() -> Path:
+    """The folder FE calibrations are kept in."""
+    if os.environ.get("METAGEN_CACHE"):
+        return Path(os.environ["METAGEN_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "metagen"
+
+
+def _same_shape(design: Design) -> Design:
+    """The design as the FE sees it: tolerance and the model's layer count do not change the
+    FE's mesh, so they are not part of what is calibrated (the key stays the same)."""
+    return replace(design, tolerance=Design().tolerance)
+
+
+def fe_calibration(design: Design, level: str = "default", *, cached_only: bool = False):
+    """(calibration, came from the cache) for ``design`` at mesh ``level``; None when
+    ``cached_only`` and there is none. Raises the FE tier's errors (exit 1) on failure."""
+    if cached_only and not any(cache_dir().glob("fe-*.json")):
+        return None  # nothing calibrated yet: no need to import the FE tier at all
+    from .fe.cache import cache_key, cached_calibrate, from_dict
+
+    d = _same_shape(design)
+    if cached_only:
+        path = cache_dir() / f"fe-{cache_key(d, level)}.json"
+        if not path.is_file():
+            return None
+        import json
+
+        try:
+            return from_dict(json.loads(path.read_text())), True
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+    return cached_calibrate(d, cache_dir(), level)
+
+
+def _fe_constants(cal) -> dict:
+    """SI constants from a calibration; contact geometry is required."""
+    c = cal.constants
+    if c["alpha_rad"] is None or c["arm_radius_mm"] is None:
+        raise CalibrationUnavailable(
+            "the FE tier has no contact constants for this design: "
+            + (cal.contact_error or "the contour gives no contact geometry")
+        )
+    return {
+        "k": c["k_N_per_m"],
+        "kb": c["kb_N_m"],
+        "alpha": c["alpha_rad"],
+        "r": c["arm_radius_mm"] * 1e-3,
+    }
+
+
+def summary(cal, cached: bool) -> dict:
+    """What a prediction records of the calibration it used."""
+    res = cal.result
+    return {
+        "level": res.level,
+        "mesh": {
+            "elements": res.mesh.elements,
+            "dofs": res.mesh.dofs,
+            "size_mm": list(res.mesh.size_mm),
+        },
+        "Yeff_over_Y": res.Yeff_over_Y,
+        "Gs0_over_Y": res.Gs0_over_Y,
+        "delta_b_fe": res.delta_b,
+        "mode_family": res.mode_family,
+        "convergence": cal.convergence,
+        "cached": cached,
+    }
+
+
+def params_for(
+    design: Design, source: str = "auto", *, youngs: float | None = None, level: str = "default"
+):
+    """The model's constants for ``design`` from ``source`` (see the module docstring), as
+    (ModelParams, info); ``info`` says which source was used and why, and for FE sources
+    what the calibration was. ``youngs`` in Pa scales every stiffness."""
+    from .model import params_from_design
+    from .model.params import PAPER_ALPHA, PAPER_K, PAPER_KB, PAPER_R_MM, PAPER_Y
+
+    if source not in SOURCES:
+        from .errors import ParameterError
+
+        raise ParameterError("--constants", source, "one of " + ", ".join(SOURCES))
+    base = params_from_design(design, youngs=youngs)
+    y = PAPER_Y if youngs is None else youngs
+    info = {"requested": source, "used": source, "hint": None}
+    if source == "mapped":
+        return base, info
+    if source == "paper":
+        p = replace(
+            base,
+            k=PAPER_K * y / PAPER_Y,
+            kb=PAPER_KB * y / PAPER_Y,
+            alpha=PAPER_ALPHA,
+            r=PAPER_R_MM * 1e-3,
+            source={
+                **{k: "paper" for k in ("k", "kb", "alpha", "r")},
+                "youngs": base.source.get("youngs", "paper"),
+                # the paper's constants on another design: how it departs, not a mapping
+                "extrapolation": [
+                    r for r in base.source.get("extrapolation", []) if "mapped to" not in r
+                ],
+            },
+        )
+        return p, info
+    if source == "auto":
+        mine = fe_calibration(design, level, cached_only=True)
+        ref = fe_calibration(Design(), level, cached_only=True)
+        if mine is None or ref is None:
+            info.update(used="mapped", hint=HINT)
+            return base, info
+        source = info["used"] = "fe-anchored"
+        pair = (mine, ref)
+    elif source == "fe":
+        pair = (fe_calibration(design, level), None)
+    else:
+        pair = (fe_calibration(design, level), fe_calibration(Design(), level))
+    (cal, cached), ref = pair[0], pair[1]
+    fe = _fe_constants(cal)
+    info["calibration"] = summary(cal, cached)
+    if source == "fe":
+        scale = y / FE_YOUNGS_PA
+        new = {"k": fe["k"] * scale, "kb": fe["kb"] * scale, "alpha": fe["alpha"], "r": fe["r"]}
+        how = {
+            "k": "fe: linear compression of the clamped part",
+            "kb": "fe: linear small torsion of the clamped part",
+            "alpha": "fe: contact geometry of the contour",
+            "r": "fe: contact geometry of the contour",
+        }
+    else:
+        rcal, _ = ref
+        pf = _fe_constants(rcal)
+        info["anchor"] = {
+            "paper_design": summary(rcal, True),
+            "fe_over_paper_at_paper_design": {
+                "k": pf["k"] / PAPER_K,
+                "kb": pf["kb"] / PAPER_KB,
+                "alpha": pf["alpha"] / PAPER_ALPHA,
+                "r": pf["r"] / (PAPER_R_MM * 1e-3),
+            },
+        }
+        theta_paper = 0.5 * math.pi - 2 * PAPER_ALPHA
+        theta = theta_paper * (0.5 * math.pi - 2 * fe["alpha"]) / (0.5 * math.pi - 2 * pf["alpha"])
+        new = {
+            "k": PAPER_K * (y / PAPER_Y) * fe["k"] / pf["k"],
+            "kb": PAPER_KB * (y / PAPER_Y) * fe["kb"] / pf["kb"],
+            "alpha": 0.5 * (0.5 * math.pi - theta),
+            "r": PAPER_R_MM * 1e-3 * fe["r"] / pf["r"],
+        }
+        how = {k: "fe-anchored: the paper's value x FE(design) / FE(paper's design)" for k in new}
+    src = {**how, "youngs": base.source.get("youngs", "paper"), "extrapolation": []}
+    return replace(base, source=src, **new), info  # replace() re-runs the model's checks

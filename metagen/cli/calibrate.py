@@ -1,0 +1,108 @@
+"""``metagen calibrate``: the spring model's constants from finite elements of the design."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from typing import Annotated
+
+import typer
+
+from . import common as C
+
+
+class Mesh(StrEnum):
+    coarse = "coarse"
+    default = "default"
+    fine = "fine"
+
+
+def calibration_dict(cal, cached: bool, spring_delta_b) -> dict:
+    """The stable JSON of ``metagen calibrate`` (keys are an interface)."""
+    res = cal.result
+    return {
+        "tier": "fe",
+        "constants": cal.constants,
+        "Yeff_over_Y": res.Yeff_over_Y,
+        "Gs0_over_Y": res.Gs0_over_Y,
+        "delta_b_fe": res.delta_b,
+        "delta_b_spring": spring_delta_b,
+        "mode_family": res.mode_family,
+        "mesh": {
+            "level": res.level,
+            "elements": res.mesh.elements,
+            "dofs": res.mesh.dofs,
+            "size_mm": list(res.mesh.size_mm),
+        },
+        "convergence": cal.convergence,
+        "contact_error": cal.contact_error,
+        "seconds": cal.seconds,
+        "seconds_by_stage": res.seconds,
+        "peak_memory_mb": res.peak_memory_mb,
+        "cached": cached,
+        "design": cal.design,
+    }
+
+
+@C.with_options(C.DESIGN_OPTIONS)
+def calibrate(
+    mesh: Annotated[Mesh, typer.Option(help="FE mesh level.")] = Mesh.default,
+    json_out: C.Json = False,
+    *,
+    opts: dict,
+):
+    """Calibrate the spring model by finite elements of this design: k, k_b, alpha, r with
+    their mesh convergence (cached: a second call costs nothing)."""
+    with C.guard("calibrating by finite elements", opts):
+        import math
+
+        from ..calibration import fe_calibration
+        from ..model import chain
+
+        design = C.resolve({**opts, "constants": "mapped"}, strict_model=False).design
+        C.announce("meshing and solving (about half a minute; cached afterwards)")
+        cal, cached = fe_calibration(design, mesh.value)
+        out = calibration_dict(cal, cached, None)
+        try:
+            from ..calibration import params_for
+
+            p, _ = params_for(design, "fe", level=mesh.value)
+            db = chain.delta_b(p)
+            out["delta_b_spring"] = db if math.isfinite(db) else None
+        except Exception as exc:  # the FE numbers stand without the spring model's onset
+            out["delta_b_spring_error"] = f"{type(exc).__name__}: {exc}"
+        if json_out:
+            from ..io.report import json_bytes
+
+            C.echo(json_bytes(out).decode(), nl=False)
+            return
+        c, conv = out["constants"], out["convergence"] or {}
+
+        def change(key):
+            return f" (change against the coarser mesh {conv[key]:.1%})" if key in conv else ""
+
+        rows = [
+            (
+                "mesh",
+                f"{mesh.value}: {out['mesh']['elements']} P2 tetrahedra, {out['mesh']['dofs']} "
+                f"dofs, element size {out['mesh']['size_mm'][0]:.2g}.."
+                f"{out['mesh']['size_mm'][1]:.2g} mm"
+                + (", from the cache" if cached else f", {out['seconds']:.1f} s"),
+            ),
+            ("Y_eff / Y", f"{out['Yeff_over_Y']:.4f}{change('Yeff_over_Y')}"),
+            ("k", f"{c['k_N_per_m']:.1f} N/m{change('k_N_per_m')}"),
+            ("G_s(0) / Y", f"{out['Gs0_over_Y']:.3e}{change('Gs0_over_Y')}"),
+            ("k_b", f"{c['kb_N_m']:.3e} N m{change('kb_N_m')}"),
+            (
+                "delta_b",
+                f"{C.fmt(out['delta_b_fe'], '.4f')} (linear FE buckling, {out['mode_family']})"
+                f"{change('delta_b')}; {C.fmt(out['delta_b_spring'], '.4f')} (spring model "
+                "with these constants)",
+            ),
+            (
+                "contact",
+                f"alpha {c['alpha_rad']:.4f} rad, r {c['arm_radius_mm']:.3f} mm (from the contour)"
+                if c["alpha_rad"] is not None
+                else "none: " + (out["contact_error"] or ""),
+            ),
+        ]
+        C.echo(C.table(rows))
