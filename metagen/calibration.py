@@ -150,6 +150,13 @@ def params_for(
         if mine is None or ref is None:
             info.update(used="mapped", hint=HINT)
             return base, info
+        if mine[0].constants["alpha_rad"] is None:  # no contact geometry: the mapping's
+            info.update(
+                used="mapped",
+                hint="the FE calibration in the cache has no contact "
+                "constants for this design: " + (mine[0].contact_error or ""),
+            )
+            return base, info
         source = info["used"] = "fe-anchored"
         pair = (mine, ref)
     elif source == "fe":
