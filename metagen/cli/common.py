@@ -292,8 +292,9 @@ def model_constants(design, given: dict, source: str = "auto"):
         if exc.name in given:
             _, where, raw, unit = given[exc.name]
             raise ParameterError(where, raw, f"{exc.expected} (in {unit})") from exc
+        how = "the mapping from its geometry" if source in ("auto", "mapped") else source
         raise ModelUnavailable(
-            f"the model has no constants for this design: the mapping from its geometry gives {exc}"
+            f"the model has no constants for this design: {how} gives {exc}"
         ) from exc
 
 
