@@ -53,14 +53,57 @@ def _same_shape(design: Design) -> Design:
     return replace(design, tolerance=Design().tolerance)
 
 
+def _index_path() -> Path:
+    return cache_dir() / "index.json"
+
+
+def _light_key(design: Design, level: str) -> str:
+    """A key that needs no FE import: which designs (at which level) have been calibrated."""
+    import hashlib
+    import json
+
+    blob = json.dumps({"design": design.to_dict(), "level": level}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:32]
+
+
+def _index() -> dict:
+    import json
+
+    try:
+        return json.loads(_index_path().read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _remember(design: Design, level: str) -> None:
+    """Note in the cache's index that this design is calibrated (atomically)."""
+    import json
+    import tempfile
+
+    idx = _index()
+    idx[_light_key(design, level)] = True
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".index-", suffix=".tmp")
+        with os.fdopen(fd, "w") as f:
+            json.dump(idx, f, sort_keys=True)
+        os.replace(tmp, _index_path())
+    except OSError:  # an index is only a shortcut: without it lookups import the FE tier
+        pass
+
+
 def fe_calibration(design: Design, level: str = "default", *, cached_only: bool = False):
     """(calibration, came from the cache) for ``design`` at mesh ``level``; None when
-    ``cached_only`` and there is none. Raises the FE tier's errors (exit 1) on failure."""
-    if cached_only and not any(cache_dir().glob("fe-*.json")):
-        return None  # nothing calibrated yet: no need to import the FE tier at all
+    ``cached_only`` and there is none. Raises the FE tier's errors (exit 1) on failure.
+
+    A cached-only lookup of a design never calibrated costs a small JSON read: the FE tier
+    (0.35 s of imports) is only loaded for designs the index says are in the cache."""
+    d = _same_shape(design)
+    if cached_only and not _index().get(_light_key(d, level)):
+        return None
     from .fe.cache import cache_key, cached_calibrate, from_dict
 
-    d = _same_shape(design)
     if cached_only:
         path = cache_dir() / f"fe-{cache_key(d, level)}.json"
         if not path.is_file():
@@ -71,7 +114,9 @@ def fe_calibration(design: Design, level: str = "default", *, cached_only: bool 
             return from_dict(json.loads(path.read_text())), True
         except (OSError, ValueError, KeyError, TypeError):
             return None
-    return cached_calibrate(d, cache_dir(), level)
+    out = cached_calibrate(d, cache_dir(), level)
+    _remember(d, level)
+    return out
 
 
 def _fe_constants(cal) -> dict:
@@ -146,7 +191,7 @@ def params_for(
         return p, info
     if source == "auto":
         mine = fe_calibration(design, level, cached_only=True)
-        ref = fe_calibration(Design(), level, cached_only=True)
+        ref = None if mine is None else fe_calibration(Design(), level, cached_only=True)
         if mine is None or ref is None:
             info.update(used="mapped", hint=HINT)
             return base, info

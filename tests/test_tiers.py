@@ -123,3 +123,31 @@ def test_calibrate_reports_the_stable_keys_and_caches(tmp_path, monkeypatch):
     assert out["cached"] is False and 0.05 < out["Yeff_over_Y"] < 0.2
     again = json.loads(runner.invoke(app, args).output)
     assert again["cached"] is True and again["constants"] == out["constants"]
+
+
+def test_a_cached_lookup_of_an_uncalibrated_design_imports_no_fe(tmp_path):
+    import subprocess
+    import sys
+
+    from metagen.calibration import _light_key, _same_shape
+
+    paper = _light_key(_same_shape(Design()), "default")  # the anchor is cached, this one not
+    (tmp_path / "index.json").write_text(f'{{"{paper}": true}}')
+    (tmp_path / "fe-0123.json").write_text("{}")
+    code = (
+        "import sys; import metagen.calibration as c; from metagen.design import Design; "
+        "print(c.params_for(Design(c=4.5), 'auto')[1]['used'], 'metagen.fe' in sys.modules)"
+    )
+    env = {**__import__("os").environ, "METAGEN_CACHE": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert out.stdout.split() == ["mapped", "False"], out.stderr
+
+
+def test_calibrating_records_the_design_in_the_index(tmp_path, monkeypatch):
+    monkeypatch.setenv("METAGEN_CACHE", str(tmp_path))
+    d = Design(layers=1)
+    assert tiers.fe_calibration(d, "coarse", cached_only=True) is None
+    cal, cached = tiers.fe_calibration(d, "coarse")
+    assert not cached
+    again, cached = tiers.fe_calibration(d, "coarse", cached_only=True)
+    assert cached and again.constants == cal.constants
