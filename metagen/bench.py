@@ -597,3 +597,71 @@ def run_model(quick: bool = False, progress=None) -> dict:
     res = model_methods(quick=quick, progress=progress)
     res["goals"] = model_goals(repeats=2 if quick else 5, progress=progress)
     return res
+
+
+# ------------------------------------------------------------------------------ FE tier
+def run_fe(quick: bool = False, progress=None) -> dict:
+    """The FE tier on the paper's design at each mesh level: time, dofs, memory and each
+    quantity's change against the finest level run; then a cached repeat of the calibration
+    (the cost a second predict pays)."""
+    import tempfile
+
+    from .fe import analyze
+    from .fe.cache import cached_calibrate
+
+    levels = ("coarse", "default") if quick else ("coarse", "default", "fine", "finest")
+    results = []
+    for level in levels:
+        _say(progress, f"fe: {level} mesh")
+        results.append(analyze(Design(), level))
+    ref = results[-1].quantities()
+    rows = []
+    for res in results:
+        q = res.quantities()
+        rows.append(
+            {
+                "level": res.level,
+                "seconds": res.seconds["total"],
+                "dofs": res.mesh.dofs,
+                "elements": res.mesh.elements,
+                "peak_memory_mb": res.peak_memory_mb,
+                **q,
+                **{f"{k}_change": abs(q[k] - ref[k]) / abs(ref[k]) for k in q},
+            }
+        )
+    _say(progress, "fe: a cached repeat")
+    with tempfile.TemporaryDirectory() as tmp:
+        cached_calibrate(Design(), tmp, "coarse")
+        t0 = time.perf_counter()
+        _, hit = cached_calibrate(Design(), tmp, "coarse")
+        repeat = time.perf_counter() - t0
+    return {
+        "design": "paper default",
+        "rows": rows,
+        "reference_level": levels[-1],
+        "default_level": "default",
+        "cached_repeat_seconds": repeat,
+        "cached": hit,
+    }
+
+
+def format_fe(res: dict) -> str:
+    lines = [
+        f"FE tier: {res['design']}, each mesh level; change against the "
+        f"{res['reference_level']} mesh"
+    ]
+    lines.append(
+        f"  {'level':<8} {'dofs':>8} {'s':>6} {'MB':>6} {'Y_eff/Y':>8} {'k_b N m':>9} "
+        f"{'delta_b':>8} {'dY':>6} {'dk_b':>6} {'ddb':>6}"
+    )
+    for r in res["rows"]:
+        lines.append(
+            f"  {r['level']:<8} {r['dofs']:>8} {r['seconds']:6.1f} {r['peak_memory_mb']:6.0f} "
+            f"{r['Yeff_over_Y']:8.4f} {r['kb_N_m']:9.3e} {r['delta_b']:8.5f} "
+            f"{r['Yeff_over_Y_change']:6.1%} {r['kb_N_m_change']:6.1%} {r['delta_b_change']:6.1%}"
+        )
+    lines.append(
+        f"  a cached repeat of the calibration: {res['cached_repeat_seconds'] * 1e3:.1f} ms "
+        "(goal 0.1 s)"
+    )
+    return "\n".join(lines)

@@ -243,3 +243,57 @@ def params_for(
         how = {k: "fe-anchored: the paper's value x FE(design) / FE(paper's design)" for k in new}
     src = {**how, "youngs": base.source.get("youngs", "paper"), "extrapolation": []}
     return replace(base, source=src, **new), info  # replace() re-runs the model's checks
+
+
+NECK_ERROR_MM = 0.05  # the print error a hinge may carry (half the Form 2's resolution)
+
+
+def sensitivity(
+    design: Design,
+    level: str = "coarse",
+    neck_error_mm: float = NECK_ERROR_MM,
+    base_delta_b: float | None = None,
+):
+    """How far to trust a calibrated onset: the linear FE delta_b of the design with its
+    thinnest hinge ``neck_error_mm`` thicker and thinner (c moved by the amount that does it,
+    from the analytic ligaments), at the ``level`` mesh. Returns d delta_b / d c, the delta_b
+    changes and the c values, or the reason a side has no design (its pores would touch)."""
+    from .errors import ParameterError
+
+    h = 1e-4 * design.c
+    slope = (
+        replace(design, c=design.c + h).thinnest_ligament
+        - replace(design, c=design.c - h).thinnest_ligament
+    ) / (2 * h)  # mm per mm
+    dc = neck_error_mm / abs(slope)
+    import time
+
+    t0 = time.perf_counter()
+    base = (
+        base_delta_b
+        if base_delta_b is not None
+        else fe_calibration(design, level)[0].result.delta_b
+    )
+    out = {"level": level, "neck_error_mm": neck_error_mm, "dc_mm": dc, "delta_b": base}
+    sides = {}
+    for name, c in (("thicker_neck", design.c - dc), ("thinner_neck", design.c + dc)):
+        try:
+            d = replace(design, c=c)
+        except ParameterError as exc:
+            sides[name] = {"c_mm": c, "delta_b": None, "reason": str(exc)}
+            continue
+        db = fe_calibration(d, level)[0].result.delta_b
+        sides[name] = {
+            "c_mm": c,
+            "hinge_mm": d.thinnest_ligament,
+            "delta_b": db,
+            "relative_change": (db - base) / base,
+        }
+    out.update(sides)
+    lo, hi = sides["thicker_neck"]["delta_b"], sides["thinner_neck"]["delta_b"]
+    if lo is not None and hi is not None:
+        out["d_delta_b_d_c_per_mm"] = (hi - lo) / (2 * dc)
+        # the local power law delta_b ~ c^p that the issue's study found near -22
+        out["exponent_in_c"] = math.log(hi / lo) / math.log((design.c + dc) / (design.c - dc))
+    out["seconds"] = time.perf_counter() - t0
+    return out

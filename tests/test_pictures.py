@@ -302,3 +302,18 @@ def test_log_tick_labels_are_plain_numbers():
     ]
     assert plots._plain(1e-16) == r"$10^{-16}$"
     assert plots._plain(5e-5) == r"$5\times10^{-5}$"
+
+
+def test_the_fe_chart_draws_levels_without_a_warning():
+    rows = [
+        {
+            "level": lv,
+            "seconds": s,
+            **{f"{k}_change": c for k in ("Yeff_over_Y", "kb_N_m", "delta_b")},
+        }
+        for lv, s, c in (("coarse", 7.0, 0.03), ("default", 9.6, 0.01), ("finest", 41.0, 0.0))
+    ]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        png = plots.fe_tradeoff_png(rows, "default")
+    assert Image.open(io.BytesIO(png)).size[0] > 500

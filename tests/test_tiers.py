@@ -121,8 +121,17 @@ def test_calibrate_reports_the_stable_keys_and_caches(tmp_path, monkeypatch):
         assert key in out
     assert {"elements", "dofs", "size_mm"} <= set(out["mesh"]) and out["mesh"]["dofs"] > 1000
     assert out["cached"] is False and 0.05 < out["Yeff_over_Y"] < 0.2
-    again = json.loads(runner.invoke(app, args).output)
+    sv = out["sensitivity"]  # a thinner hinge buckles sooner
+    assert sv["thinner_neck"]["delta_b"] < sv["delta_b"] < sv["thicker_neck"]["delta_b"]
+    assert sv["thinner_neck"]["hinge_mm"] == pytest.approx(
+        Design(layers=1).thinnest_ligament - 0.05, abs=0.005
+    )
+    again = json.loads(runner.invoke(app, args + ["--no-sensitivity"]).output)
     assert again["cached"] is True and again["constants"] == out["constants"]
+    # the index now knows the design: a cached-only lookup finds it
+    found, cached = tiers.fe_calibration(Design(layers=1), "coarse", cached_only=True)
+    assert cached and found.constants == out["constants"]
+    assert tiers.fe_calibration(Design(layers=2), "coarse", cached_only=True) is None
 
 
 def test_a_cached_lookup_of_an_uncalibrated_design_imports_no_fe(tmp_path):
@@ -141,13 +150,3 @@ def test_a_cached_lookup_of_an_uncalibrated_design_imports_no_fe(tmp_path):
     env = {**__import__("os").environ, "METAGEN_CACHE": str(tmp_path)}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.stdout.split() == ["mapped", "False"], out.stderr
-
-
-def test_calibrating_records_the_design_in_the_index(tmp_path, monkeypatch):
-    monkeypatch.setenv("METAGEN_CACHE", str(tmp_path))
-    d = Design(layers=1)
-    assert tiers.fe_calibration(d, "coarse", cached_only=True) is None
-    cal, cached = tiers.fe_calibration(d, "coarse")
-    assert not cached
-    again, cached = tiers.fe_calibration(d, "coarse", cached_only=True)
-    assert cached and again.constants == cal.constants

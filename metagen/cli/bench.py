@@ -14,6 +14,7 @@ from . import common as C
 class BenchWhat(StrEnum):
     geometry = "geometry"
     model = "model"
+    fe = "fe"
     all = "all"
 
 
@@ -56,6 +57,10 @@ def bench(
             blobs["model_methods.csv"] = csv_bytes(m["methods"])
             blobs["model_formulas.csv"] = csv_bytes(m["formulas"])
             blobs["model_pareto.png"] = plots.model_pareto_png(m)
+        if what in (BenchWhat.fe, BenchWhat.all):
+            f = result["fe"] = B.run_fe(quick=quick, progress=progress)
+            blobs["fe_levels.csv"] = csv_bytes(f["rows"])
+            blobs["fe_tradeoff.png"] = plots.fe_tradeoff_png(f["rows"], f["default_level"])
         write_into(out, blobs)
         if json_out:
             C.echo(json_bytes(result).decode(), nl=False)
@@ -64,4 +69,6 @@ def bench(
                 C.echo(B.format_geometry(result["geometry"]))
             if "model" in result:
                 C.echo(B.format_model(result["model"]))
+            if "fe" in result:
+                C.echo(B.format_fe(result["fe"]))
             C.echo(f"tables and charts in {out}")

@@ -46,6 +46,15 @@ def calibration_dict(cal, cached: bool, spring_delta_b) -> dict:
 @C.with_options(C.DESIGN_OPTIONS)
 def calibrate(
     mesh: Annotated[Mesh, typer.Option(help="FE mesh level.")] = Mesh.default,
+    sensitivity: Annotated[
+        bool,
+        typer.Option(
+            "--sensitivity/--no-sensitivity",
+            help="Also the onset's sensitivity to a 0.05 mm print error of the thinnest hinge "
+            "(two more coarse analyses).",
+            metavar="",
+        ),
+    ] = True,
     json_out: C.Json = False,
     *,
     opts: dict,
@@ -70,6 +79,14 @@ def calibrate(
             out["delta_b_spring"] = db if math.isfinite(db) else None
         except Exception as exc:  # the FE numbers stand without the spring model's onset
             out["delta_b_spring_error"] = f"{type(exc).__name__}: {exc}"
+        if sensitivity:
+            from ..calibration import sensitivity as neck
+
+            base = cal.coarser.delta_b if cal.coarser is not None else None
+            if mesh.value == "coarse":
+                base = cal.result.delta_b
+            C.announce("the onset's sensitivity to the hinge: two more coarse analyses")
+            out["sensitivity"] = neck(design, "coarse", base_delta_b=base)
         if json_out:
             from ..io.report import json_bytes
 
@@ -105,4 +122,27 @@ def calibrate(
                 else "none: " + (out["contact_error"] or ""),
             ),
         ]
+        sv = out.get("sensitivity")
+        if sv:
+            thick, thin = sv["thicker_neck"], sv["thinner_neck"]
+
+            def side(x):
+                if x["delta_b"] is None:
+                    return "no design (" + x["reason"][:80] + ")"
+                return f"{x['delta_b']:.5f} ({x['relative_change']:+.0%})"
+
+            rows.append(
+                (
+                    "sensitivity",
+                    f"thinnest hinge +-{sv['neck_error_mm']:g} mm (c -+{sv['dc_mm']:.3f} mm), "
+                    f"coarse mesh: delta_b {sv['delta_b']:.5f} becomes {side(thick)} with a "
+                    f"thicker and {side(thin)} with a thinner hinge"
+                    + (
+                        f"; d delta_b/dc = {sv['d_delta_b_d_c_per_mm']:.4f} /mm, delta_b ~ "
+                        f"c^{sv['exponent_in_c']:.0f}"
+                        if "exponent_in_c" in sv
+                        else ""
+                    ),
+                )
+            )
         C.echo(C.table(rows))

@@ -583,3 +583,59 @@ def _model_pareto(res):
     _log_ticks(b)
     _legend(b, loc="upper center", bbox_to_anchor=(0.5, -0.17), ncol=1, title="formula")
     return fig
+
+
+def fe_tradeoff_png(rows: list[dict], default_level: str) -> bytes:
+    """The FE tier: time against the change of Y_eff, k_b and delta_b from the finest mesh."""
+    return _draw(_fe_tradeoff, rows, default_level)
+
+
+def _fe_tradeoff(rows, default_level):
+    fig, gs = _figure(7.6, 5.0, left=0.9, right=2.6, bottom=0.7, top=0.45)
+    ax = fig.add_subplot(gs(1, 1)[0, 0])
+    ref = rows[-1]["level"]
+    for k, (key, label) in enumerate(
+        (("Yeff_over_Y", "$Y_{eff}/Y$"), ("kb_N_m", "$k_b$"), ("delta_b", r"$\delta_b$"))
+    ):
+        pts = [(r[f"{key}_change"], r["seconds"], r["level"]) for r in rows[:-1]]
+        pts = [(max(x, 1e-5), y, lv) for x, y, lv in pts if _finite(x)]
+        if not pts:
+            continue
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color=f"C{k}", label=label)
+        for x, y, lv in pts:
+            if lv == default_level:
+                ax.plot(x, y, "*", color="gold", ms=16, mec="k", mew=0.8, zorder=5)
+    for r in rows[:-1]:  # each level named once, at the left edge, at its time
+        ax.annotate(
+            f"{r['level']} ({r['dofs']:,} dofs)" if "dofs" in r else r["level"],
+            (0.0, r["seconds"]),
+            xycoords=("axes fraction", "data"),
+            textcoords="offset points",
+            xytext=(4, 5),
+            fontsize=8,
+            color="0.3",
+        )
+    for goal, ls in ((0.02, ":"), (0.05, "--")):
+        ax.axvline(goal, color="0.4", lw=1, ls=ls, label=f"goal {goal:.0%}")
+    ax.set(
+        xscale="log",
+        yscale="log",
+        xlabel=f"relative change against the {ref} mesh",
+        ylabel="seconds for the three analyses",
+    )
+    ax.grid(True, which="both", alpha=0.3)
+    _log_ticks(ax)
+    from matplotlib import ticker
+
+    secs = [r["seconds"] for r in rows[:-1] if _finite(r.get("seconds"))]
+    ax.yaxis.set_major_locator(ticker.FixedLocator(secs))  # each level's own time
+    ax.yaxis.set_major_formatter(ticker.FuncFormatter(lambda v, _p: f"{v:.1f}"))
+    ax.yaxis.set_minor_formatter(ticker.NullFormatter())
+    _title(ax, "FE tier, the paper's design: time against mesh error")
+    handles, labels = ax.get_legend_handles_labels()
+    from matplotlib.lines import Line2D
+
+    handles.append(Line2D([], [], ls="", marker="*", color="gold", mec="k", mew=0.8, ms=14))
+    labels.append(f"default mesh ({default_level})")
+    ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
+    return fig

@@ -48,9 +48,7 @@ def resolve(name_or_path: str, folder: Path = TEMPLATE_DIR, what: str = "templat
             return c
     known = ", ".join(sorted(x.stem for x in folder.glob("*.toml"))) or "none"
     flag = "--printer" if what == "printer" else "--template"
-    raise ParameterError(
-        flag, name_or_path, f"a {what} name ({known}) or the path of a .toml file"
-    )
+    raise ParameterError(flag, name_or_path, f"a {what} name ({known}) or the path of a .toml file")
 
 
 def read_toml(path: Path, what: str = "template") -> dict:
