@@ -190,3 +190,21 @@ def test_check_answers_any_file(tmp_path_factory, blob, suffix):
     res = invoke("check", path)
     assert res.exit_code in (1, 2), res.output
     assert "metagen: error:" in res.output or "verdict" in res.output
+
+
+@pytest.mark.slow  # each valid design is a real FE calibration (about 10 s on the coarse mesh)
+@settings(
+    max_examples=6, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(flags=design_flags)
+def test_calibrate_answers_any_design(tmp_path_factory, monkeypatch, flags):
+    monkeypatch.setenv("METAGEN_CACHE", str(tmp_path_factory.mktemp("cache")))
+    res = invoke("calibrate", *_args(flags), "--mesh", "coarse", "--no-sensitivity", "--json")
+    assert res.exit_code in (0, 1, 2), res.output
+    event(f"calibrate exit {res.exit_code}")
+    if res.exit_code == 0:
+        out = json.loads(res.output)
+        assert not any(isinstance(v, float) and not math.isfinite(v) for v in _walk(out))
+        assert out["constants"]["k_N_per_m"] > 0 and out["constants"]["kb_N_m"] > 0
+    elif res.exit_code == 1:
+        assert "metagen: error:" in res.output and "internal error" not in res.output
