@@ -262,8 +262,8 @@ def sensitivity(
 
     h = 1e-4 * design.c
     slope = (
-        replace(design, c=design.c + h).thinnest_ligament
-        - replace(design, c=design.c - h).thinnest_ligament
+        replace(design, c=design.c + h, min_beam=None).thinnest_ligament
+        - replace(design, c=design.c - h, min_beam=None).thinnest_ligament
     ) / (2 * h)  # mm per mm
     dc = neck_error_mm / abs(slope)
     import time
@@ -278,7 +278,7 @@ def sensitivity(
     sides = {}
     for name, c in (("thicker_neck", design.c - dc), ("thinner_neck", design.c + dc)):
         try:
-            d = replace(design, c=c)
+            d = replace(design, c=c, min_beam=None)  # c itself, not min_beam's
         except ParameterError as exc:
             sides[name] = {"c_mm": c, "delta_b": None, "reason": str(exc)}
             continue
