@@ -15,6 +15,7 @@ class BenchWhat(StrEnum):
     geometry = "geometry"
     model = "model"
     fe = "fe"
+    fe_sweep = "fe-sweep"
     all = "all"
 
 
@@ -61,6 +62,9 @@ def bench(
             f = result["fe"] = B.run_fe(quick=quick, progress=progress)
             blobs["fe_levels.csv"] = csv_bytes(f["rows"])
             blobs["fe_tradeoff.png"] = plots.fe_tradeoff_png(f["rows"], f["default_level"])
+        if what == BenchWhat.fe_sweep:  # not part of all: minutes of FE
+            rows = result["fe_sweep"] = B.fe_sweep(n=4 if quick else 32, progress=progress)
+            blobs["fe_sweep.csv"] = csv_bytes(rows)
         write_into(out, blobs)
         if json_out:
             C.echo(json_bytes(result).decode(), nl=False)
@@ -71,4 +75,6 @@ def bench(
                 C.echo(B.format_model(result["model"]))
             if "fe" in result:
                 C.echo(B.format_fe(result["fe"]))
+            if "fe_sweep" in result:
+                C.echo(f"FE sweep: {len(result['fe_sweep'])} designs, one row each")
             C.echo(f"tables and charts in {out}")
