@@ -102,18 +102,11 @@ def fe_calibration(design: Design, level: str = "default", *, cached_only: bool 
     d = _same_shape(design)
     if cached_only and not _index().get(_light_key(d, level)):
         return None
-    from .fe.cache import cache_key, cached_calibrate, from_dict
+    from .fe.cache import cached_calibrate, lookup
 
     if cached_only:
-        path = cache_dir() / f"fe-{cache_key(d, level)}.json"
-        if not path.is_file():
-            return None
-        import json
-
-        try:
-            return from_dict(json.loads(path.read_text())), True
-        except (OSError, ValueError, KeyError, TypeError):
-            return None
+        found = lookup(d, cache_dir(), level)
+        return None if found is None else (found, True)
     out = cached_calibrate(d, cache_dir(), level)
     _remember(d, level)
     return out

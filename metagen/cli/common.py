@@ -16,6 +16,7 @@ import math
 import os
 import re
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
@@ -97,21 +98,6 @@ Printer = Annotated[str, typer.Option(help="Printer profile NAME or PATH.")]
 Json = Annotated[bool, typer.Option("--json", help="Print one JSON object.", metavar="")]
 Out = Annotated[Path, typer.Option(help="Output folder.")]
 
-DESIGN_OPTS = (
-    "layers",
-    "a",
-    "b",
-    "c",
-    "min_beam",
-    "pores",
-    "r_outer",
-    "r_inner",
-    "pitch_z",
-    "clamp_height",
-    "clamps",
-    "tolerance",
-)
-MODEL_OPTS = ("k", "kb", "alpha", "arm_radius", "youngs")
 # the shared option groups a command can take, in --help order: (name, annotation, default)
 DESIGN_OPTIONS = (
     ("layers", Layers, None),
@@ -137,6 +123,8 @@ MODEL_OPTIONS = (
     ("youngs", Youngs, None),
 )
 SWEEP_OPTIONS = (("delta", Deltas, None), ("method", Method, "chain"))
+DESIGN_OPTS = tuple(name for name, _, _ in DESIGN_OPTIONS if name != "template")
+MODEL_OPTS = tuple(name for name, _, _ in MODEL_OPTIONS if name != "constants")
 
 
 def with_options(*groups):
@@ -214,11 +202,17 @@ def parse_deltas(text: str | None):
 
 
 # ------------------------------------------------------------------------------ resolver
+@dataclass(frozen=True)
 class Resolved:
-    """The design, model constants, template metadata and printer a command's options give."""
+    """The design, model constants, template metadata and printer a command's options give;
+    ``model_error`` says why ``params`` is None, ``tier`` where the constants came from."""
 
-    def __init__(self, design, params, meta, printer):
-        self.design, self.params, self.meta, self.printer = design, params, meta, printer
+    design: object
+    params: object
+    meta: dict
+    printer: object
+    model_error: str | None
+    tier: dict
 
 
 def design_from_options(template, **opts):
@@ -244,10 +238,8 @@ def check_model_value(flag: str, value: float, unit: str, scale: float, name: st
 
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise ParameterError(flag, value, f"a finite number, in {unit}")
-    lims = getattr(model_params, "MODEL_LIMITS", {}).get(name)
-    if lims is None:
-        return
-    lo, hi = lims[0] / scale, lims[1] / scale
+    lo, hi, _ = model_params.MODEL_LIMITS[name]
+    lo, hi = lo / scale, hi / scale
     if not lo <= value <= hi:
         raise ParameterError(flag, value, f"a value in [{lo:.3g}, {hi:.3g}] {unit}")
 
@@ -338,10 +330,7 @@ def resolve(opts: dict, *, printer: str | None = None, strict_model: bool = True
         if strict_model:
             raise
         params, error = None, str(exc)
-    out = Resolved(design, params, meta, prof)
-    out.model_error = error
-    out.tier = info
-    return out
+    return Resolved(design, params, meta, prof, error, info)
 
 
 def attach_tier(pr: dict, info: dict) -> dict:

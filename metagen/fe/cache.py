@@ -72,6 +72,20 @@ def from_dict(d: dict) -> FECalibration:
     )
 
 
+def lookup(
+    design: Design, folder: str | os.PathLike, level: str = "default", material: Material = RESIN
+) -> FECalibration | None:
+    """The stored calibration of ``design`` at ``level`` in ``folder``, or None (none there,
+    or a torn or older entry, which the next calibration replaces)."""
+    path = Path(folder) / f"fe-{cache_key(design, level, material)}.json"
+    if not path.is_file():
+        return None
+    try:
+        return from_dict(json.loads(path.read_text()))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
 def cached_calibrate(
     design: Design, folder: str | os.PathLike, level: str = "default", **kw
 ) -> tuple[FECalibration, bool]:
@@ -80,12 +94,10 @@ def cached_calibrate(
     Returns (calibration, whether it came from the cache). An unreadable or stale entry is
     recomputed and replaced."""
     folder = Path(folder)
+    found = lookup(design, folder, level, kw.get("material", RESIN))
+    if found is not None:
+        return found, True
     path = folder / f"fe-{cache_key(design, level, kw.get('material', RESIN))}.json"
-    if path.is_file():
-        try:
-            return from_dict(json.loads(path.read_text())), True
-        except (OSError, ValueError, KeyError, TypeError):
-            pass  # a torn or older entry: compute afresh
     cal = calibrate(design, level, **kw)
     folder.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".fe-", suffix=".tmp")

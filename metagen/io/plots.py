@@ -143,6 +143,12 @@ def _zoom_band(ax, ymax):
     ax.axhspan(-ymax, ymax, color="0.5", alpha=0.2, lw=0, zorder=0)
 
 
+def _zoom_panel(full, zoom, curves, title: str):
+    """Shade on ``full`` the band the small ``curves`` lie in, drawn enlarged on ``zoom``."""
+    _zoom_band(full, 1.08 * np.nanmax(np.abs(curves)))
+    zoom.set(xlabel=r"$\phi$ (rad)", ylabel=r"$F_s$ (N)", title=f"{title} (grey band, enlarged)")
+
+
 def _align_zeros(a, b):
     """Set the limits of the twin axes ``a`` and ``b`` so that their zeros are level."""
     lims = []
@@ -284,13 +290,7 @@ def _fixed_gap(data):
     top[0].set(xlabel=r"$\phi$ (rad)", ylabel=r"$F + F_n$ (N)", title="fixed gap (cf. Fig. 3c)")
     top[1].set(xlabel=r"$\phi$ (rad)", ylabel=r"$F_s$ (N)", title="fixed gap (cf. Fig. 3d)")
     if small:
-        ymax = 1.08 * np.nanmax(np.abs(Fs[:, small]))
-        _zoom_band(top[1], ymax)
-        top[2].set(
-            xlabel=r"$\phi$ (rad)",
-            ylabel=r"$F_s$ (N)",
-            title=rf"$F_s$, the {len(small)} smallest (grey band, enlarged)",
-        )
+        _zoom_panel(top[1], top[2], Fs[:, small], rf"$F_s$, the {len(small)} smallest")
     _legend(top[0], outside=True, title="pre-compression", into=top[-1])
     d = np.asarray(data["delta"], float)
     for ax, key, name, title in (
@@ -353,13 +353,7 @@ def _fixed_load(data):
     )
     ax[1].set(xlabel=r"$\phi$ (rad)", ylabel=r"$F_s$ (N)", title="fixed load (cf. Fig. 3b)")
     if small:
-        ymax = 1.08 * np.nanmax(np.abs(Fs[:, small]))
-        _zoom_band(ax[1], ymax)
-        ax[2].set(
-            xlabel=r"$\phi$ (rad)",
-            ylabel=r"$F_s$ (N)",
-            title=rf"$F_s$ at loads up to {force[small].max():.2f} N (grey band, enlarged)",
-        )
+        _zoom_panel(ax[1], ax[2], Fs[:, small], rf"$F_s$ at loads up to {force[small].max():.2f} N")
     _legend(ax[0], outside=True, title="axial load", into=ax[-1])
     return fig
 
