@@ -233,8 +233,9 @@ def test_mapping_moves_the_onsets_sensibly():
     thin = params_from_design(Design(c=4.9))  # bigger pores: thinner beams
     assert thin.k < base.k and thin.kb < base.kb
     assert chain.delta_b(thin) < chain.delta_b(base)
-    assert any("kb mapped" in r for r in thin.source["extrapolation"])  # the cube law
-    assert params_from_design(Design(c=4.69)).source["extrapolation"] == []
+    assert thin.source["extrapolation"] == []  # inside the range the mapping was fitted on
+    wide = params_from_design(Design(c=4.96)).source["extrapolation"]
+    assert wide == ["c = 4.96 (fitted 4.3 to 4.95)"]
     circ = params_from_design(Design(a=0.0, b=0.0))
     assert circ.theta_c > base.theta_c  # a round pore closes later
 

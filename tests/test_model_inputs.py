@@ -112,7 +112,7 @@ def test_the_block_solver_of_tall_columns_agrees_with_the_dense_one(monkeypatch)
 
 
 # ------------------------------------------------------------------ no buckling, no NaN
-@pytest.mark.parametrize("change", [{"c": 4.0}, {"pores": 6}])
+@pytest.mark.parametrize("change", [{"c": 3.0}, {"pores": 6}])
 def test_a_design_that_never_buckles_says_why(change):
     p = params_from_design(Design(**change))
     q = p.bending_ratio
@@ -215,16 +215,16 @@ def test_constants_out_of_range_are_refused_by_name(kw, name):
 
 
 def test_a_valid_design_mapped_out_of_range_says_the_mapping_did_it():
-    # a 0.3 mm pitch: hinges as thick as the beams are long, 2 k_b/(k a0^2) = 2.7e4
+    # a 0.08 mm pitch: hinges as thick as the beams are long, 2 k_b/(k a0^2) > 1e4
     with pytest.raises(ParameterError) as err:
-        params_from_design(Design(pitch_z=0.3, c=0.1))
+        params_from_design(Design(pitch_z=0.08, c=0.01))
     assert err.value.name == "kb" and "mapping from this design's geometry" in str(err.value)
     # the user's Y alone moves k_b out: Y is named
-    big = Design(r_outer=300, r_inner=150, pitch_z=200, c=80)
+    big = Design(r_outer=600, r_inner=300, pitch_z=400, c=160)
     with pytest.raises(ParameterError) as err:
-        params_from_design(big, youngs=9e12)
+        params_from_design(big, youngs=1e13)
     assert err.value.name == "youngs"
-    assert screen_designs([Design(pitch_z=0.3, c=0.1)])[0]["reasons"]["delta_b"]
+    assert screen_designs([Design(pitch_z=0.08, c=0.01)])[0]["reasons"]["delta_b"]
 
 
 def test_the_tallest_column_with_a_soft_hinge_is_bounded():
@@ -318,7 +318,7 @@ def test_no_numpy_warning_leaks_from_the_model():
         warnings.simplefilter("error")
         for p in (
             ModelParams(),
-            params_from_design(Design(c=4.0)),
+            params_from_design(Design(c=3.0)),
             params_from_design(Design(layers=1)),
             ModelParams().with_overrides(k=2e-3),
             ModelParams().with_overrides(r=0.04, alpha=1e-6),

@@ -255,75 +255,125 @@ def _paper_geometry() -> dict:
     return _PAPER_GEOMETRY
 
 
-MAPPED_RATIO_LIMIT = 1.5  # a mapped constant beyond 1.5x (or 1/1.5x) the paper's: extrapolated
-CALIBRATION_TOLERANCE = {
-    "a": 0.05,
-    "b": 0.05,
-    "c": 0.1,
-    "pores": 0.0,
-    "r_outer": 0.1,
-    "r_inner": 0.1,
-    "pitch_z": 0.1,
-}
+CALIBRATION_TOLERANCE = {"pores": 0.0, "r_outer": 0.1, "r_inner": 0.1}  # relative, paper's
 
 
 def extrapolation(design: Design) -> list[str]:
-    """How this design departs from the calibration point (the paper's), beyond the stated
-    tolerances: absolute for a and b, relative for lengths, exact for pores. Layers and Y
-    enter the model directly and are not extrapolations."""
+    """How this design departs from where the mapping was fitted: a, b, c and pitch_z
+    outside :data:`MAPPING_FIT_RANGE` (the FE designs' spread), the pore count and radii
+    beyond the stated tolerances of the paper's (all the fitted designs had the paper's).
+    Layers and Y enter the model directly and are not extrapolations."""
     ref = _paper_design()
     far = []
+    for key, (lo, hi) in MAPPING_FIT_RANGE.items():
+        v = getattr(design, key)
+        if not lo - 1e-12 <= v <= hi + 1e-12:
+            far.append(f"{key} = {v:g} (fitted {lo:g} to {hi:g})")
     for key, tol in CALIBRATION_TOLERANCE.items():
         v, r = getattr(design, key), getattr(ref, key)
-        dev = abs(v - r) if key in ("a", "b") else abs(v / r - 1.0)
-        if dev > tol + 1e-12:
+        if abs(v / r - 1.0) > tol + 1e-12:
             far.append(f"{key} = {v:g} (paper {r:g})")
     return far
 
 
+# The fitted mapping. Each constant is the paper's times exp(sum beta_i x_i), x_i the design's
+# geometric features relative to the paper's design (so the paper's design gets the paper's
+# constants exactly): x_compliance = ln(C_paper / C) (the beams' axial compliance),
+# x_bending = ln(B / B_paper) (the hinge ligaments' w^3 measure), x_closing = ln(q / q_paper)
+# (the throat over the lobe), x_a = a - a_paper (a clipped to the fitted range: the exponential
+# is not extended beyond the data). The exponents are least squares, in logs, to the
+# fe-anchored constants (the paper's constant x FE(design) / FE(paper's design)) of the 31
+# FE-calibrated designs of docs/fe_sweep.csv; `python docs/fit_mapping.py` refits them and
+# prints MAPPING_LAWS and MAPPING_ERROR, measured on the 16 designs of
+# docs/fe_sweep_holdout.csv, which the fit never saw.
+MAPPING_LAWS = {
+    "k": {"compliance": 0.8477, "bending": 0.1297, "closing": 0.5737},
+    "kb": {"bending": 0.7908, "a": 9.2547},
+    "theta_c": {"closing": 1.7518},
+    "r": {"closing": -0.6292},
+}
+MAPPING_FIT_RANGE = {
+    "a": (-0.28, -0.12),
+    "b": (0.2, 0.34),
+    "c": (4.3, 4.95),
+    "pitch_z": (9.0, 11.5),
+}
+# Held-out error, as a factor: max(mapped / FE, FE / mapped) - 1, median and worst over the
+# designs of docs/fe_sweep_holdout.csv (theta_c and r: the toothed ones, which have contact arms).
+MAPPING_ERROR = {
+    "k": {"median": 0.048, "max": 0.233, "designs": 16},
+    "kb": {"median": 0.32, "max": 2.246, "designs": 16},
+    "theta_c": {"median": 0.028, "max": 0.063, "designs": 7},
+    "r": {"median": 0.033, "max": 0.091, "designs": 7},
+}
+MAPPING_LAW_TEXT = {
+    "k": "fitted to FE: (1 / axial compliance)^0.85 x hinge bending^0.13 x (throat / lobe)^0.57",
+    "kb": "fitted to FE: hinge bending^0.79 x exp(9.25 (a - a_paper))",
+    "theta_c": "fitted to FE: (throat / lobe)^1.75",
+    "r": "fitted to FE: c x (throat / lobe)^-0.63",
+}
+
+
+def mapping_features(design: Design) -> dict[str, float]:
+    """The geometric features the fitted mapping uses, relative to the paper's design (all
+    zero there)."""
+    paper = _paper_geometry()
+    lo, hi = MAPPING_FIT_RANGE["a"]
+    return {
+        "compliance": math.log(paper["compliance"] / _axial_compliance(design)),
+        "bending": math.log(_hinge_bending(design) / paper["bending"]),
+        "closing": math.log(_closing_ratio(design) / paper["closing"]),
+        "a": min(max(design.a, lo), hi) - paper["design"].a,
+    }
+
+
+def mapped_ratios(features: dict[str, float]) -> dict[str, float]:
+    """Each mapped constant over the paper's, from :func:`mapping_features`."""
+    return {
+        name: math.exp(sum(beta * features[x] for x, beta in law.items()))
+        for name, law in MAPPING_LAWS.items()
+    }
+
+
 def params_from_design(design: Design, youngs: float | None = None) -> ModelParams:
-    """The model for a design: n, l, a0 and the radii taken directly; k, k_b, r, alpha mapped.
+    """The model for a design: n, l, a0 and the radii taken directly; k, k_b, r, alpha from
+    the fitted mapping (:data:`MAPPING_LAWS`: power laws in the beams' axial compliance, the
+    hinges' bending measure and the throat ratio, fitted to FE calibrations of 31 designs;
+    held-out error in :data:`MAPPING_ERROR`). k and k_b scale with Y.
 
-    - k  = 1331 N/m x (Y / 3.63 MPa) x C_paper / C, with C the column's axial compliance
-      (integral of dz / A(z) over a pitch): thinner beams, smaller k;
-    - kb = 8.4e-4 N m x (Y / 3.63 MPa) x B / B_paper, with B the hinge ligaments' bending
-      measure (integral of w_h^3 over the wall, over the pitch);
-    - r  = c (the paper's 4.7 mm is its pore size: the arms sit where the lobes are);
-    - theta_c = 0.4908 rad x q / q_paper, with q = min s / max s the pore's throat over its
-      lobe (a narrower throat closes sooner); alpha = (pi/2 - theta_c) / 2.
-
-    Exact at the paper's design by construction; elsewhere first-order physics, labelled as
-    an extrapolation by :func:`extrapolation` when far from it.
+    Exact at the paper's design by construction; a design outside the fitted range is
+    labelled an extrapolation by :func:`extrapolation`.
     """
     y = PAPER_Y if youngs is None else youngs
     _within("youngs", y)
     ref = _paper_design()
-    if all(getattr(design, f) == getattr(ref, f) for f in SHAPE_FIELDS):
-        ratio_k = ratio_b = ratio_q = 1.0  # the calibration point itself: exact
+    mapped = any(getattr(design, f) != getattr(ref, f) for f in SHAPE_FIELDS)
+    if mapped:
+        ratios = mapped_ratios(mapping_features(design))
     else:
-        paper = _paper_geometry()  # measured once, and only when a design differs
-        ratio_k = paper["compliance"] / _axial_compliance(design)
-        ratio_b = _hinge_bending(design) / paper["bending"]
-        ratio_q = _closing_ratio(design) / paper["closing"]
-    theta_c = (0.5 * math.pi - 2.0 * PAPER_ALPHA) * ratio_q
+        ratios = dict.fromkeys(MAPPING_LAWS, 1.0)  # the calibration point itself: exact
+    theta_c = (0.5 * math.pi - 2.0 * PAPER_ALPHA) * ratios["theta_c"]
     alpha = 0.5 * (0.5 * math.pi - min(theta_c, 0.5 * math.pi - 1e-3))
     far = extrapolation(design)
-    for name, ratio in (("k", ratio_k), ("kb", ratio_b), ("theta_c", ratio_q)):
-        if not (1.0 / MAPPED_RATIO_LIMIT <= ratio <= MAPPED_RATIO_LIMIT):
-            far.append(f"{name} mapped to {ratio:.3g} x the paper's")
     src = {
-        "k": "mapped: axial compliance of the beams" if ratio_k != 1.0 else "paper",
-        "kb": "mapped: hinge ligament bending" if ratio_b != 1.0 else "paper",
-        "alpha": "mapped: pore throat / lobe" if ratio_q != 1.0 else "paper",
-        "r": "mapped: r = c" if design.c != PAPER_R_MM else "paper",
+        "k": MAPPING_LAW_TEXT["k"] if mapped else "paper",
+        "kb": MAPPING_LAW_TEXT["kb"] if mapped else "paper",
+        "alpha": MAPPING_LAW_TEXT["theta_c"] if mapped else "paper",
+        "r": MAPPING_LAW_TEXT["r"] if mapped else "paper",
         "youngs": "paper" if youngs is None else "override",
         "extrapolation": far,
     }
+    if mapped:
+        src["mapping_error"] = {
+            name: f"within a factor {1 + e['median']:.2f} of FE (median), {1 + e['max']:.2f} "
+            f"(worst) on {e['designs']} designs held out of the fit"
+            for name, e in MAPPING_ERROR.items()
+        }
     values = dict(
-        k=PAPER_K * (y / PAPER_Y) * ratio_k,
-        kb=PAPER_KB * (y / PAPER_Y) * ratio_b,
+        k=PAPER_K * (y / PAPER_Y) * ratios["k"],
+        kb=PAPER_KB * (y / PAPER_Y) * ratios["kb"],
         alpha=alpha,
-        r=design.c * MM,
+        r=design.c * MM * ratios["r"],
     )
     try:
         return ModelParams(
