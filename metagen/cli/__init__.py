@@ -1,6 +1,7 @@
 """The command line: parse, call the API, print. The only importer of typer.
 
-One module per command family (``build``, ``predict`` and ``test``, ``check``, ``bench``);
+One module per command family (``build``, ``predict`` and ``test``, ``check``, ``bench``,
+``calibrate``, ``design``);
 the options and the one resolver they share are in :mod:`metagen.cli.common`. A new command
 is a new module registered here.
 """
@@ -17,6 +18,7 @@ from .bench import bench
 from .build import build
 from .calibrate import calibrate
 from .check import check
+from .design import design
 from .predict import predict, test_harness
 
 app = typer.Typer(
@@ -67,6 +69,7 @@ app.command("test")(test_harness)
 app.command()(check)
 app.command()(bench)
 app.command()(calibrate)
+app.command()(design)
 
 
 def main():

@@ -16,6 +16,7 @@ class BenchWhat(StrEnum):
     model = "model"
     fe = "fe"
     fe_sweep = "fe-sweep"
+    design = "design"
     all = "all"
 
 
@@ -62,6 +63,9 @@ def bench(
             f = result["fe"] = B.run_fe(quick=quick, progress=progress)
             blobs["fe_levels.csv"] = csv_bytes(f["rows"])
             blobs["fe_tradeoff.png"] = plots.fe_tradeoff_png(f["rows"], f["default_level"])
+        if what in (BenchWhat.design, BenchWhat.all):
+            d = result["design"] = B.run_design(quick=quick, progress=progress)
+            blobs["design_commands.csv"] = csv_bytes(d["commands"])
         if what == BenchWhat.fe_sweep:  # not part of all: minutes of FE
             rows = result["fe_sweep"] = B.fe_sweep(n=4 if quick else 32, progress=progress)
             blobs["fe_sweep.csv"] = csv_bytes(rows)
@@ -75,6 +79,8 @@ def bench(
                 C.echo(B.format_model(result["model"]))
             if "fe" in result:
                 C.echo(B.format_fe(result["fe"]))
+            if "design" in result:
+                C.echo(B.format_design(result["design"]))
             if "fe_sweep" in result:
                 C.echo(f"FE sweep: {len(result['fe_sweep'])} designs, one row each")
             C.echo(f"tables and charts in {out}")

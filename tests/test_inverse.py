@@ -1,0 +1,237 @@
+"""metagen design (inverse design): what it returns meets the targets by its own forward
+prediction and every constraint; an unreachable target says which constraint binds; invalid
+targets exit 2."""
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from metagen.cli import app
+from metagen.design import Design, PrinterProfile, check_fits
+from metagen.inverse import (
+    DEFAULT_BOUNDS,
+    Space,
+    search,
+    sign_target,
+    value_target,
+)
+from metagen.io.templates import load_template
+from metagen.model import params_from_design, predict
+from metagen.model.predict import ZERO_THRESHOLD
+from metagen.printability import ligament_findings
+
+runner = CliRunner()
+
+
+def _space(base: Design, free=("a", "b", "c")) -> Space:
+    d = base.to_dict()
+    fixed = {k: d[k] for k in ("a", "b", "c", "pores", "layers", "pitch_z", "r_outer", "r_inner")}
+    fixed = {k: v for k, v in fixed.items() if k not in free}
+    fixed["clamp_height"] = d["clamp_height"]
+    return Space(free, DEFAULT_BOUNDS, fixed, {"tolerance": d["tolerance"], "clamps": d["clamps"]})
+
+
+def _sign(g):
+    return 0 if abs(g) < ZERO_THRESHOLD else (1 if g > 0 else -1)
+
+
+def _known_targets(design: Design):
+    """delta_c of the design's own prediction, and its G_n sign inside its widest window."""
+    pr = predict(params_from_design(design)).to_dict()
+    assert pr["delta_c"] is not None
+    w = max(pr["regimes"], key=lambda r: r["to"] - r["from"])
+    at = round(0.5 * (w["from"] + w["to"]), 3)
+    return [
+        value_target("delta_c", "--delta-c", f"{pr['delta_c']:.4f}"),
+        sign_target(f"{w['G_n_sign']}@{at}"),
+    ]
+
+
+def _assert_meets(entry: dict, targets):
+    printer = PrinterProfile()
+    d = Design(**entry["design"])  # builds as is: a valid design
+    errors, _, _ = ligament_findings(d, printer)
+    assert not errors, errors
+    check_fits(d, printer)  # raises if it does not fit
+    # the design's own forward prediction, fresh, at the asked pre-compressions
+    asked = sorted({t.at for t in targets if t.kind == "gn_sign"})
+    pr = predict(params_from_design(d), np.array(asked or [0.0]))
+    for t in targets:
+        if t.kind == "delta_c":
+            assert abs(pr.delta_c - t.value) <= t.tol + 1e-12, (pr.delta_c, t)
+        elif t.kind == "delta_b":
+            assert abs(pr.delta_b - t.value) <= t.tol + 1e-12, (pr.delta_b, t)
+        elif t.kind == "gn_sign":
+            g = pr.G_n_over_Y[asked.index(t.at)]
+            assert _sign(g) == t.sign, (g, t)
+
+
+def _template_design(name):
+    fields, _, _ = load_template(name)
+    return Design(**fields)
+
+
+CASES = [
+    Design(),
+    _template_design("fine-beams"),
+    Design(a=-0.2, b=0.24, c=4.55, pitch_z=10.5),
+]
+
+
+@pytest.mark.parametrize("base", CASES, ids=["paper", "fine-beams", "random"])
+def test_round_trip_every_returned_design_meets_the_targets(base):
+    targets = _known_targets(base)
+    res = search(targets, _space(base))
+    assert res["reachable"], res["binding"]
+    assert res["designs"] and len(res["designs"]) <= 3
+    for e in res["designs"]:
+        assert e["meets_targets"] and "meets every target" in e["verdict"]
+        _assert_meets(e, targets)
+        assert set(e) >= {"design", "prediction", "margins", "verdict"}
+        assert set(e["design"]) == set(Design().to_dict())
+        for t in targets:
+            assert e["margins"][t.key]["met"] and e["margins"][t.key]["margin"] >= 0
+    assert res["candidates_evaluated"] > 1000
+
+
+def test_through_the_cli_the_json_keeps_its_keys_and_the_designs_meet(tmp_path):
+    out = tmp_path / "o"
+    res = runner.invoke(
+        app,
+        [
+            "design",
+            "--delta-c",
+            "0.10",
+            "--gn-sign",
+            "0@0.06",
+            "--json",
+            "--build",
+            "--out",
+            str(out),
+        ],
+    )
+    assert res.exit_code == 0, res.output
+    r = json.loads(res.output)
+    assert set(r) >= {"designs", "targets", "reachable", "candidates_evaluated", "seconds"}
+    assert r["reachable"] is True
+    targets = [value_target("delta_c", "--delta-c", "0.10"), sign_target("0@0.06")]
+    for e in r["designs"]:
+        _assert_meets(e, targets)
+        assert set(e["prediction"]) >= {"model", "delta_b", "delta_c", "moduli", "regimes"}
+        assert e["prediction"]["model"]["source"]["constants"] == "mapped"
+    # --build wrote the winner as metagen build does, and the build found it printable
+    report = json.loads((out / "design.json").read_text())
+    assert report["printability"]["verdict"] in ("ok", "warning")
+    assert report["design"]["a"] == r["designs"][0]["design"]["a"]
+    assert (out / "design.stl").stat().st_size > 10_000
+
+
+def test_an_unreachable_target_names_the_binding_constraint(tmp_path):
+    res = runner.invoke(app, ["design", "--delta-c", "0.02", "--json"])
+    assert res.exit_code == 1, res.output
+    r = json.loads(res.output)
+    assert r["reachable"] is False
+    assert r["binding"]["constraint"] == "ligament"
+    assert "below the printer's 0.2 mm" in r["binding"]["text"]
+    # the nearest design shown obeys the printer: it is not a design that violates it
+    for e in r["designs"]:
+        assert not e["printability"]["errors"]
+        assert e["printability"]["thinnest_mm"] >= 0.2
+        assert not e["meets_targets"] and e["verdict"].startswith("misses")
+    text = runner.invoke(app, ["design", "--delta-c", "0.02"])
+    assert text.exit_code == 1 and "UNREACHABLE" in text.output
+
+
+def test_min_ligament_tightens_the_printer(tmp_path):
+    targets = [value_target("delta_c", "--delta-c", "0.12")]
+    res = search(targets, _space(Design()), min_ligament=0.45)
+    for e in res["designs"]:
+        assert e["printability"]["thinnest_mm"] >= 0.45
+
+
+@pytest.mark.parametrize(
+    "args, name",
+    [
+        ([], "targets"),
+        (["--delta-c", "2"], "--delta-c"),
+        (["--delta-c", "nan"], "--delta-c"),
+        (["--delta-c", "0.1+-0.2"], "--delta-c"),
+        (["--gn-sign", "x@0.1"], "--gn-sign"),
+        (["--gn-sign", "+@1.5"], "--gn-sign"),
+        (["--gn-sign", "+@0.1", "--gn-sign", "-@0.1"], "--gn-sign"),
+        (["--gn-positive", "0.2:0.1"], "--gn-positive"),
+        (["--gn-positive", "0.05:0.12", "--gn-sign", "-@0.1"], "--gn-sign"),
+        (["--delta-b", "0.2", "--delta-c", "0.1"], "--delta-b"),
+        (["--delta-c", "0.1", "--free", "a,q"], "--free"),
+        (["--delta-c", "0.1", "--a", "-0.2"], "--a"),
+        (["--delta-c", "0.1", "--bounds", "a=0:-0.3"], "--bounds"),
+        (["--delta-c", "0.1", "--bounds", "pitch_z=9:11"], "--bounds"),
+        (["--delta-c", "0.1", "--min-ligament", "-1"], "--min-ligament"),
+        (["--delta-c", "0.1", "--layers", "0", "--free", "a,b"], "layers"),
+    ],
+)
+def test_invalid_targets_exit_2_naming_the_flag(args, name, tmp_path):
+    res = runner.invoke(app, ["design", *args, "--build", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2, res.output
+    assert name in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_other_free_variables_and_fixed_ones_are_honoured():
+    targets = [value_target("delta_c", "--delta-c", "0.12")]
+    base = Design(pores=10, r_outer=14.0, r_inner=9.0, c=4.0)
+    res = search(targets, _space(base, free=("a", "b", "c", "pitch_z")))
+    assert res["reachable"]
+    for e in res["designs"]:
+        assert (e["design"]["pores"], e["design"]["r_outer"]) == (10, 14.0)
+        _assert_meets(e, targets)
+
+
+def _target_text():
+    num = st.one_of(
+        st.floats(-1, 2).map(lambda v: f"{v:g}"),
+        st.sampled_from(["", "x", "0.1+-", "0.1+-0.01", "1e400", "0.05±0.01"]),
+    )
+    return num
+
+
+@settings(
+    max_examples=int(os.environ.get("METAGEN_CLI_EXAMPLES", "4")),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
+@given(
+    dc=st.one_of(st.none(), _target_text()),
+    sign=st.one_of(
+        st.none(),
+        st.tuples(st.sampled_from(["+", "-", "0", "?"]), st.floats(-0.1, 1.2)).map(
+            lambda t: f"{t[0]}@{t[1]:.3f}"
+        ),
+    ),
+    free=st.sampled_from(["a,b,c", "a,c", "b", "c,pitch_z", "a,b,c,layers", "zz"]),
+)
+def test_random_targets_through_the_cli_answer_without_traceback(dc, sign, free, tmp_path):
+    args = ["design", "--free", free, "--json"]
+    if dc is not None:
+        args += ["--delta-c", dc]
+    if sign is not None:
+        args += ["--gn-sign", sign]
+    res = runner.invoke(app, args)
+    assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
+    assert "Traceback" not in res.output
+    assert res.exit_code in (0, 1, 2), res.output
+    if res.exit_code in (0, 1):
+        r = json.loads(res.stdout)
+        assert "nan" not in res.stdout.lower().replace("nanmedian", "")
+        assert r["reachable"] is (res.exit_code == 0)
+        for e in r["designs"]:
+            assert not e["printability"]["errors"]
+            Design(**e["design"])
+    else:
+        assert res.output.startswith("metagen: error:") and math.isfinite(len(res.output))
