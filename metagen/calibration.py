@@ -93,7 +93,9 @@ def _remember(design: Design, level: str) -> None:
         pass
 
 
-def fe_calibration(design: Design, level: str = "default", *, cached_only: bool = False):
+def fe_calibration(
+    design: Design, level: str = "default", *, cached_only: bool = False, progress=None
+):
     """(calibration, came from the cache) for ``design`` at mesh ``level``; None when
     ``cached_only`` and there is none. Raises the FE tier's errors (exit 1) on failure.
 
@@ -107,7 +109,7 @@ def fe_calibration(design: Design, level: str = "default", *, cached_only: bool 
     if cached_only:
         found = lookup(d, cache_dir(), level)
         return None if found is None else (found, True)
-    out = cached_calibrate(d, cache_dir(), level)
+    out = cached_calibrate(d, cache_dir(), level, progress=progress)
     _remember(d, level)
     return out
 
@@ -148,11 +150,17 @@ def summary(cal, cached: bool) -> dict:
 
 
 def params_for(
-    design: Design, source: str = "auto", *, youngs: float | None = None, level: str = "default"
+    design: Design,
+    source: str = "auto",
+    *,
+    youngs: float | None = None,
+    level: str = "default",
+    progress=None,
 ):
     """The model's constants for ``design`` from ``source`` (see the module docstring), as
     (ModelParams, info); ``info`` says which source was used and why, and for FE sources
-    what the calibration was. ``youngs`` in Pa scales every stiffness."""
+    what the calibration was. ``youngs`` in Pa scales every stiffness; ``progress(fraction,
+    stage)`` follows any calibration that has to run."""
     from .model import params_from_design
     from .model.params import PAPER_ALPHA, PAPER_K, PAPER_KB, PAPER_R_MM, PAPER_Y
 
@@ -198,9 +206,16 @@ def params_for(
         source = info["used"] = "fe-anchored"
         pair = (mine, ref)
     elif source == "fe":
-        pair = (fe_calibration(design, level), None)
+        pair = (fe_calibration(design, level, progress=progress), None)
     else:
-        pair = (fe_calibration(design, level), fe_calibration(Design(), level))
+        first, second = progress, progress
+        if progress is not None:  # two calibrations: each half of the bar
+            first = lambda f, s: progress(0.5 * f, s)  # noqa: E731
+            second = lambda f, s: progress(0.5 + 0.5 * f, s)  # noqa: E731
+        pair = (
+            fe_calibration(design, level, progress=first),
+            fe_calibration(Design(), level, progress=second),
+        )
     (cal, cached), ref = pair[0], pair[1]
     fe = _fe_constants(cal)
     info["calibration"] = summary(cal, cached)

@@ -45,9 +45,19 @@ CI_SIZE = MeshSize().scaled(2.0)  # coarser than the "coarse" level: CI-fast
 HINGES = MeshSize(across=3.0, h_min=0.12, h_max=6.0, curvature=2.5)
 
 
+PAPER_PROGRESS: list = []
+
+
 @pytest.fixture(scope="module")
 def paper_fe():
-    return analyze(Design(), size=CI_SIZE)
+    return analyze(Design(), size=CI_SIZE, progress=lambda f, s: PAPER_PROGRESS.append((f, s)))
+
+
+def test_an_analysis_reports_its_progress_stage_by_stage(paper_fe):
+    fractions = [f for f, _ in PAPER_PROGRESS]
+    stages = [s for _, s in PAPER_PROGRESS]
+    assert stages == ["mesh", "assemble", "compression", "torsion", "buckling", "done"]
+    assert fractions == sorted(fractions) and fractions[0] == 0.0 and fractions[-1] == 1.0
 
 
 @pytest.fixture(scope="module")

@@ -55,6 +55,19 @@ FORBIDDEN = {
         "..cli",
     ),
     "calibration.py": ("typer", ".cli", ".geometry", ".io"),
+    # the cheap tier on arrays and the search on top: no mesh, no files, no FE
+    "batch.py": ("typer", "trimesh", "manifold3d", "matplotlib", ".cli", ".geometry", ".io", ".fe"),
+    "inverse.py": (
+        "typer",
+        "trimesh",
+        "manifold3d",
+        "matplotlib",
+        ".cli",
+        ".geometry",
+        ".io",
+        ".fe",
+    ),
+    "mapping_fit.py": ("typer", ".cli", ".geometry", ".io", ".fe"),
 }
 
 

@@ -235,3 +235,29 @@ def test_random_targets_through_the_cli_answer_without_traceback(dc, sign, free,
             Design(**e["design"])
     else:
         assert res.output.startswith("metagen: error:") and math.isfinite(len(res.output))
+
+
+def test_a_cached_calibration_re_predicts_the_winner_and_both_answers_are_shown(monkeypatch):
+    import metagen.calibration as cal
+
+    def fake_params_for(design, source="auto", **kw):
+        # what the cache would give: the mapped constants with a stiffer hinge
+        p = params_from_design(design).with_overrides(kb=1.3 * params_from_design(design).kb)
+        return p, {"requested": source, "used": "fe-anchored"}
+
+    monkeypatch.setattr(cal, "params_for", fake_params_for)
+    targets = [value_target("delta_c", "--delta-c", "0.12")]
+    res = search(targets, _space(Design()))
+    e = res["designs"][0]
+    assert e["calibrated"]["used"] == "fe-anchored"
+    mapped, fe = e["prediction"], e["calibrated"]["prediction"]
+    assert fe["model"]["constants"]["kb_N_m"] == pytest.approx(
+        1.3 * mapped["model"]["constants"]["kb_N_m"]
+    )
+    assert set(e["calibrated"]["margins"]) == {t.key for t in targets}
+
+
+def test_without_a_calibration_the_entry_says_how_to_get_one():
+    res = search([value_target("delta_c", "--delta-c", "0.12")], _space(Design()))
+    c = res["designs"][0]["calibrated"]
+    assert c["used"] is None and "metagen calibrate" in c["reason"]

@@ -68,8 +68,8 @@ def calibrate(
         from ..model import chain
 
         design = C.resolve({**opts, "constants": "mapped"}, strict_model=False).design
-        C.announce("meshing and solving (about half a minute; cached afterwards)")
-        cal, cached = fe_calibration(design, mesh.value)
+        with C.progress_bar("calibrating (cached afterwards)") as update:
+            cal, cached = fe_calibration(design, mesh.value, progress=lambda f, _: update(f))
         out = calibration_dict(cal, cached, None)
         try:
             from ..calibration import params_for

@@ -266,7 +266,7 @@ def user_constants(opts: dict, template_model: dict, template_path) -> dict:
     return given
 
 
-def model_constants(design, given: dict, source: str = "auto"):
+def model_constants(design, given: dict, source: str = "auto", progress=None):
     """Model constants: from ``source`` (the tiers of :mod:`metagen.calibration`), then the
     user's (see :func:`user_constants`). A rejection of a user's value names it as the user
     wrote it; a rejection of a mapped or calibrated one is :class:`ModelUnavailable`.
@@ -275,7 +275,7 @@ def model_constants(design, given: dict, source: str = "auto"):
 
     y = given.get("youngs")
     try:
-        p, info = params_for(design, source, youngs=None if y is None else y[0])
+        p, info = params_for(design, source, youngs=None if y is None else y[0], progress=progress)
         over = {n: v[0] for n, v in given.items() if n != "youngs"}
         return (p.with_overrides(**over) if over else p), info
     except ParameterError as exc:
@@ -317,13 +317,13 @@ def resolve(opts: dict, *, printer: str | None = None, strict_model: bool = True
         raise ParameterError(where, source, "one of " + ", ".join(SOURCES))
     prof = load_printer(printer) if printer is not None else None
     info = {"requested": source, "used": source, "hint": None}
-    if source in ("fe", "fe-anchored"):
-        announce(
-            f"calibrating by finite elements ({source}); about half a minute a design, "
-            "cached afterwards"
-        )
     try:
-        (params, info), error = model_constants(design, given, source), None
+        if source in ("fe", "fe-anchored"):  # a calibration may run: show its progress
+            with progress_bar(f"calibrating by finite elements ({source})") as update:
+                found = model_constants(design, given, source, lambda f, _: update(f))
+        else:
+            found = model_constants(design, given, source)
+        (params, info), error = found, None
     except MetagenError as exc:  # the mapping's range, the model's layers, the FE tier
         if isinstance(exc, ParameterError) and exc.name != "layers":
             raise

@@ -232,6 +232,12 @@ def describe_mode(
 
 
 # ---------------------------------------------------------------------------- the analysis
+# where each stage of an analysis starts, as a fraction of its time (the paper's design,
+# default mesh: meshing and the buckling eigenproblems take most of it)
+STAGE_STARTS = {"mesh": 0.0, "assemble": 0.3, "compression": 0.4, "torsion": 0.55, "buckling": 0.65}
+COARSE_SHARE = 0.4  # of a calibration's time, the coarser mesh's analysis
+
+
 def analyze(
     design: Design,
     level: str = "default",
@@ -241,8 +247,11 @@ def analyze(
     material: Material = RESIN,
     n_modes: int = 3,
     curved: bool = True,
+    progress=None,
 ) -> FEAnalysis:
     """Mesh the design at ``level`` (or an explicit ``size``) and run the three analyses.
+    ``progress(fraction, stage)``, when given, is called as each stage starts (the fractions
+    are the stages' typical shares of the time).
 
     Raises :class:`~metagen.fe.errors.MeshingError` or :class:`FESolveError` (never returns a
     number from a failed solve)."""
@@ -254,9 +263,16 @@ def analyze(
     _peak_reset()
     t0 = time.perf_counter()
     secs: dict[str, float] = {}
+
+    def stage(name: str) -> None:
+        if progress is not None:
+            progress(STAGE_STARTS[name], name)
+
+    stage("mesh")
     mesh = mesh_design(design, domain, size, curved=curved)
     secs["mesh"] = time.perf_counter() - t0
     t = time.perf_counter()
+    stage("assemble")
     asm = Assembler(mesh.nodes, mesh.tets)
     K = asm.stiffness(material)
     secs["assemble"] = time.perf_counter() - t
@@ -278,6 +294,7 @@ def analyze(
 
     # compression at unit strain: the domain's plate moves h0 / n_vert
     t = time.perf_counter()
+    stage("compression")
     dz = h0 / n_vert
     u = constrained(compression(dz)).solve()
     work = _work(frames, u)  # = reaction x displacement
@@ -286,12 +303,14 @@ def analyze(
     secs["compression"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    stage("torsion")
     th = 1.0 / n_vert
     ut = constrained(torsion(th)).solve()
     tors = _work(frames, ut) / th * n_ang / (th * n_vert)  # N mm / rad
     secs["torsion"] = time.perf_counter() - t
 
     t = time.perf_counter()
+    stage("buckling")
     found: list[Mode] = []
     fams = _families(mesh)
     # a family that shares the torsion's constraints reuses its factor: run it first
@@ -318,6 +337,8 @@ def analyze(
     copies = domain.copies(design)
     vol_err = (asm.volume * copies - design.volume_exact) / design.volume_exact
     secs["total"] = time.perf_counter() - t0
+    if progress is not None:
+        progress(1.0, "done")
     return FEAnalysis(
         level="custom" if custom else level,
         domain=domain.name,
@@ -347,14 +368,26 @@ def _relative(fine: dict, coarse: dict) -> dict:
     return {k: abs(fine[k] - coarse[k]) / abs(fine[k]) for k in fine}
 
 
-def calibrate(design: Design, level: str = "default", **kw) -> FECalibration:
+def calibrate(design: Design, level: str = "default", progress=None, **kw) -> FECalibration:
     """The constants at ``level`` with their convergence against the next coarser level
     (both meshes are run; the coarse level has no estimate). θ_c and r come from the
     contour (:func:`~metagen.fe.contact.contact_geometry`); a contour without teeth leaves
-    them None with the reason in ``contact_error``."""
+    them None with the reason in ``contact_error``. ``progress(fraction, stage)`` as
+    :func:`analyze`'s, over both analyses."""
     t0 = time.perf_counter()
-    coarse = analyze(design, COARSER[level], **kw) if level in COARSER else None
-    res = analyze(design, level, **kw)
+
+    def part(lo: float, hi: float, label: str):
+        if progress is None:
+            return None
+        return lambda f, name: progress(lo + (hi - lo) * f, f"{label} mesh: {name}")
+
+    share = COARSE_SHARE if level in COARSER else 0.0
+    coarse = (
+        analyze(design, COARSER[level], progress=part(0.0, share, COARSER[level]), **kw)
+        if level in COARSER
+        else None
+    )
+    res = analyze(design, level, progress=part(share, 1.0, level), **kw)
     conv = None if coarse is None else _relative(res.quantities(), coarse.quantities())
     try:
         contact, why = contact_geometry(design), None

@@ -87,7 +87,7 @@ def lookup(
 
 
 def cached_calibrate(
-    design: Design, folder: str | os.PathLike, level: str = "default", **kw
+    design: Design, folder: str | os.PathLike, level: str = "default", progress=None, **kw
 ) -> tuple[FECalibration, bool]:
     """The calibration from ``folder`` when there, else computed and stored there.
 
@@ -98,7 +98,7 @@ def cached_calibrate(
     if found is not None:
         return found, True
     path = folder / f"fe-{cache_key(design, level, kw.get('material', RESIN))}.json"
-    cal = calibrate(design, level, **kw)
+    cal = calibrate(design, level, progress=progress, **kw)
     folder.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".fe-", suffix=".tmp")
     try:
