@@ -39,7 +39,7 @@ class _Fake:
 
 
 def _with(monkeypatch, table):
-    def fake(design, level="default", *, cached_only=False):
+    def fake(design, level="default", *, cached_only=False, progress=None):
         key = (design.a, design.b, design.c)
         return (table[key], True) if key in table else None
 
