@@ -144,8 +144,10 @@ def test_an_unreachable_target_names_the_binding_constraint(tmp_path):
         assert not e["printability"]["errors"]
         assert e["printability"]["thinnest_mm"] >= 0.2
         assert not e["meets_targets"] and e["verdict"].startswith("misses")
-    text = runner.invoke(app, ["design", "--delta-c", "0.02"])
-    assert text.exit_code == 1 and "UNREACHABLE" in text.output
+    from metagen.cli.design import _lines  # the console's rows of the same answer
+
+    rows = dict(_lines(r))
+    assert rows["UNREACHABLE"] == r["binding"]["text"] and "nearest" in rows
 
 
 def test_min_ligament_tightens_the_printer(tmp_path):

@@ -19,6 +19,7 @@ from .build import build
 from .calibrate import calibrate
 from .check import check
 from .design import design
+from .map import map_command
 from .predict import predict, test_harness
 
 app = typer.Typer(
@@ -70,6 +71,7 @@ app.command()(check)
 app.command()(bench)
 app.command()(calibrate)
 app.command()(design)
+app.command("map")(map_command)
 
 
 def main():

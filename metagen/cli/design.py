@@ -192,7 +192,10 @@ def design(
     ] = "a,b,c",
     bounds: Annotated[
         str | None,
-        typer.Option(help="Search bounds, e.g. a=-0.3:-0.1,c=4:5 (defaults in --help of README)."),
+        typer.Option(
+            help="Search bounds of free variables, e.g. a=-0.3:-0.1,c=4:5 (defaults: a "
+            "-0.35:0, b 0:0.42, c 3.5:5.4, pitch_z 8:13, layers 2:10, pores 6:12)."
+        ),
     ] = None,
     min_ligament: Annotated[
         float | None,
