@@ -41,6 +41,7 @@ AXIS_LIMITS = {  # (lo, hi, lo_open)
 DEFAULT_RANGES = {"a": (-0.35, 0.0), "b": (0.0, 0.4), "c": (3.0, 6.0), "pitch_z": (8.0, 12.0)}
 FIXED_KEYS = ("a", "b", "c", "pitch_z", "pores", "layers", "r_outer", "r_inner", "min_beam")
 MAX_POINTS = 1_000_000
+MIN_SPAN = 1e-6  # an axis narrower than this is one design (values are kept to 12 decimals)
 DEFAULT_DELTA = 0.06
 CHUNK_POINTS = 256  # grid points per task: ~0.2 s of screen, far above Dask's per-task cost
 PARAMS = ("a", "b", "c", "pitch_z", "pores", "layers", "r_outer", "r_inner")
@@ -135,8 +136,12 @@ def _axis_values(name: str, rng, n: int, which: str) -> np.ndarray:
     a_lo, a_hi, lo_open = AXIS_LIMITS[name]
     left = "(" if lo_open else "["
     allowed = f"{name} values in {left}{a_lo:g}, {a_hi:g}]{' mm' if UNITS[name] else ''}"
-    if not (math.isfinite(lo) and math.isfinite(hi)) or lo >= hi:
-        raise ParameterError(f"{which}_range", f"{lo:g}:{hi:g}", f"LO:HI with LO < HI, {allowed}")
+    if not (math.isfinite(lo) and math.isfinite(hi)) or not hi - lo >= MIN_SPAN:
+        raise ParameterError(
+            f"{which}_range",
+            f"{lo:g}:{hi:g}",
+            f"LO:HI with HI - LO at least {MIN_SPAN:g}, {allowed}",
+        )
     if (lo <= a_lo if lo_open else lo < a_lo) or hi > a_hi:
         raise ParameterError(f"{which}_range", f"{lo:g}:{hi:g}", allowed)
     # 12 decimals: a grid from -0.37 to -0.05 in 9 steps holds -0.21 exactly

@@ -208,3 +208,63 @@ def test_calibrate_answers_any_design(tmp_path_factory, monkeypatch, flags):
         assert out["constants"]["k_N_per_m"] > 0 and out["constants"]["kb_N_m"] > 0
     elif res.exit_code == 1:
         assert "metagen: error:" in res.output and "internal error" not in res.output
+
+
+MAP_FIXED = {  # the map's own fixed values: mostly plausible, sometimes wild
+    "--c": st.one_of(st.floats(3.0, 5.0), st.floats(3.0, 5.0), _num(0.0, 8.0)),
+    "--pores": st.one_of(st.integers(6, 10), st.integers(2, 20)),
+    "--layers": st.one_of(st.integers(2, 8), st.integers(0, 12)),
+    "--pitch-z": st.one_of(st.floats(8.0, 12.0), st.floats(8.0, 12.0), _num(6.0, 14.0)),
+    "--delta": st.one_of(st.floats(0.0, 0.25), st.floats(0.0, 0.25), _num(0.0, 0.3)),
+}
+
+
+@QUICK
+@given(
+    axes=st.one_of(
+        st.sampled_from([("a", "b"), ("c", "b"), ("pitch_z", "c"), ("b", "pitch_z")]),
+        st.sampled_from([("a", "b"), ("a", "a"), ("b", "zz")]),
+    ),
+    ranges=st.one_of(
+        st.just(None),  # each axis's default range
+        st.just(None),
+        st.tuples(_num(-0.4, 0.4), _num(-0.4, 0.5), _num(-0.4, 0.4), _num(-0.4, 0.5)),
+    ),
+    n=st.one_of(
+        st.tuples(st.integers(2, 9), st.integers(2, 9)),
+        st.tuples(st.integers(2, 9), st.integers(2, 9)),
+        st.tuples(st.integers(-1, 9), st.integers(-1, 9)),
+    ),
+    fixed=st.one_of(st.just({}), st.just({}), st.fixed_dictionaries({}, optional=MAP_FIXED)),
+)
+def test_map_answers_any_grid(tmp_path_factory, axes, ranges, n, fixed):
+    out = tmp_path_factory.mktemp("m") / "o"
+    flags = dict(fixed)
+    for axis in axes:
+        flags.pop(f"--{axis.replace('_', '-')}", None)  # an axis is not also fixed
+    span = [] if ranges is None else ["--x-range", f"{ranges[0]}:{ranges[1]}"]
+    span += [] if ranges is None else ["--y-range", f"{ranges[2]}:{ranges[3]}"]
+    res = invoke(
+        "map",
+        "--x",
+        axes[0],
+        "--y",
+        axes[1],
+        *span,
+        "--nx",
+        n[0],
+        "--ny",
+        n[1],
+        *_args(flags),
+        "--out",
+        out,
+    )
+    assert res.exit_code in (0, 2), res.output
+    event(f"map exit {res.exit_code}")
+    if res.exit_code == 2:  # ours ("metagen: error: ...") or the parser's usage error
+        assert not out.exists() and "rror" in res.output, res.output
+        return
+    text = (out / "map.csv").read_text()
+    assert "nan" not in text.lower() and "inf" not in text.lower().replace("info", "")
+    assert len(text.splitlines()) == 1 + n[0] * n[1]  # a row per grid point, the header
+    assert (out / "map.png").stat().st_size > 1000
