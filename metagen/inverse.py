@@ -487,6 +487,7 @@ def _entry(design, targets, printer, limit, screen_row, calibrated=True) -> dict
     entry = {
         "design": design.to_dict(),
         "prediction": pr,
+        "uncertainty": mapping_band(design),
         "margins": margins,
         "verdict": _verdict(margins, targets, pr, bool(far), pa["warnings"]),
         "meets_targets": all(m["met"] for m in margins.values()),
@@ -498,6 +499,45 @@ def _entry(design, targets, printer, limit, screen_row, calibrated=True) -> dict
     if calibrated:
         entry["calibrated"] = _calibrated(design, targets)
     return entry
+
+
+def mapping_band(design: Design) -> dict:
+    """How far the onsets move when the mapped constants are off by the mapping's median
+    held-out error (:data:`~metagen.model.params.MAPPING_ERROR`): the screen's closed forms
+    at the corners of k, k_b and theta_c each scaled by (1 +- error)^+-1. The paper's design
+    has the paper's calibrated constants, not mapped ones: no band."""
+    import itertools
+
+    from .model import params_from_design
+    from .model.params import MAPPING_ERROR
+    from .model.predict import screen
+
+    p = params_from_design(design)
+    if "mapping_error" not in p.source:
+        return {"delta_b": None, "delta_c": None, "why": "the paper's calibrated constants"}
+    e = {k: 1.0 + MAPPING_ERROR[k]["median"] for k in ("k", "kb", "theta_c")}
+    corners = []
+    for fk, fb, ft in itertools.product(*([(1 / e[k], e[k]) for k in ("k", "kb", "theta_c")])):
+        theta = min(p.theta_c * ft, 0.5 * math.pi - 1e-3)
+        try:
+            corners.append(
+                p.with_overrides(k=p.k * fk, kb=p.kb * fb, alpha=0.5 * (0.5 * math.pi - theta))
+            )
+        except ParameterError:
+            continue
+    out = {}
+    for key in ("delta_b", "delta_c"):
+        vals = [r[key] for r in screen(corners)]
+        out[key] = None if any(v is None for v in vals) or not vals else [min(vals), max(vals)]
+    out["why"] = (
+        "the screen's onsets with k, k_b and theta_c each off by the mapping's median "
+        "held-out error (factors "
+        + ", ".join(f"{k} {v:.2f}" for k, v in e.items())
+        + "); a print error in the hinges moves them further (metagen calibrate --sensitivity)"
+    )
+    if any(v is None for v in (out["delta_b"], out["delta_c"])):
+        out["note"] = "at some corner the column never buckles or never reaches contact"
+    return out
 
 
 def _calibrated(design: Design, targets: list[Target]) -> dict:

@@ -263,3 +263,17 @@ def test_without_a_calibration_the_entry_says_how_to_get_one():
     res = search([value_target("delta_c", "--delta-c", "0.12")], _space(Design()))
     c = res["designs"][0]["calibrated"]
     assert c["used"] is None and "metagen calibrate" in c["reason"]
+
+
+def test_every_design_says_how_far_the_mapping_error_moves_its_onsets():
+    res = search([value_target("delta_c", "--delta-c", "0.12")], _space(Design()))
+    for e in res["designs"]:
+        band = e["uncertainty"]
+        lo, hi = band["delta_c"]
+        assert lo < e["screen"]["delta_c"] < hi  # the nominal value inside its band
+        lo, hi = band["delta_b"]
+        assert lo < e["screen"]["delta_b"] < hi
+        assert "median held-out error" in band["why"]
+    from metagen.inverse import mapping_band
+
+    assert mapping_band(Design())["delta_b"] is None  # the paper's constants: no mapping

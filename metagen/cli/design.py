@@ -121,6 +121,16 @@ def _lines(res: dict) -> list[tuple[str, str]]:
             v = pr[key]
             onsets.append(f"{key} {v:.4g}" if v is not None else f"{key} none")
         rows.append(("  model", ", ".join(onsets) + "; G_n " + _regimes_text(pr["regimes"])))
+        band = e.get("uncertainty") or {}
+        if band.get("delta_b") and band.get("delta_c"):
+            (b0, b1), (c0, c1) = band["delta_b"], band["delta_c"]
+            rows.append(
+                (
+                    "  band",
+                    f"delta_b {b0:.3g}..{b1:.3g}, delta_c {c0:.3g}..{c1:.3g} with the mapped "
+                    "constants off by their median held-out error",
+                )
+            )
         rows.append(
             (
                 "  margins",
@@ -144,11 +154,39 @@ def _lines(res: dict) -> list[tuple[str, str]]:
             rows.append(
                 (
                     "  fe-anchored",
-                    f"delta_b {cm['delta_b']}, delta_c {cm['delta_c']}; "
-                    + ", ".join(f"{k} {m['margin']:.2f}" for k, m in cal["margins"].items()),
+                    f"delta_b {C.fmt(cm['delta_b'], '.4g')}, delta_c "
+                    f"{C.fmt(cm['delta_c'], '.4g')} (FE-calibrated constants, cached); "
+                    + ", ".join(
+                        f"{k} {m['margin']:.2f} ({'met' if m['met'] else 'MISSED'})"
+                        for k, m in cal["margins"].items()
+                    ),
                 )
             )
         rows.append(("  build", _command_line(d)))
+    wide = [
+        t["label"]
+        for t in res["targets"]
+        if t["kind"] in ("delta_b", "delta_c")
+        for e in res["designs"][:1]
+        if (e.get("uncertainty") or {}).get(t["kind"])
+        and e["uncertainty"][t["kind"]][1] - e["uncertainty"][t["kind"]][0] > 2 * t["tol"]
+    ]
+    if wide:
+        calibrated = ((res["designs"][0].get("calibrated") or {}).get("used")) is not None
+        then = (
+            "the fe-anchored prediction above is the better estimate; print a test part"
+            if calibrated
+            else "calibrate the winner by FE (metagen calibrate with its parameters) and "
+            "print a test part before relying on it"
+        )
+        rows.append(
+            (
+                "accuracy",
+                "the band is wider than the tolerance of "
+                + "; ".join(wide)
+                + f": the cheap tier cannot promise it; {then}",
+            )
+        )
     cals = [e.get("calibrated") or {} for e in res["designs"]]
     if cals and not any(c.get("used") for c in cals):
         rows.append(("hint", cals[0].get("reason", "")))
