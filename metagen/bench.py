@@ -606,10 +606,10 @@ def run_fe(quick: bool = False, progress=None) -> dict:
     (the cost a second predict pays)."""
     import tempfile
 
-    from .fe import analyze
-    from .fe.cache import cached_calibrate
+    from .fe import FECalibration, analyze, contact_geometry
+    from .fe.cache import cached_calibrate, store
 
-    levels = ("coarse", "default") if quick else ("coarse", "default", "fine", "finest")
+    levels = ("coarse",) if quick else ("coarse", "default", "fine", "finest")
     results = []
     for level in levels:
         _say(progress, f"fe: {level} mesh")
@@ -631,7 +631,10 @@ def run_fe(quick: bool = False, progress=None) -> dict:
         )
     _say(progress, "fe: a cached repeat")
     with tempfile.TemporaryDirectory() as tmp:
-        cached_calibrate(Design(), tmp, "coarse")
+        # the coarse analysis just run, stored as its calibration (no second FE run)
+        d = Design()
+        cal = FECalibration(d.to_dict(), results[0], None, None, contact_geometry(d))
+        store(cal, d, tmp, "coarse")
         t0 = time.perf_counter()
         _, hit = cached_calibrate(Design(), tmp, "coarse")
         repeat = time.perf_counter() - t0

@@ -97,15 +97,29 @@ def cached_calibrate(
     found = lookup(design, folder, level, kw.get("material", RESIN))
     if found is not None:
         return found, True
-    path = folder / f"fe-{cache_key(design, level, kw.get('material', RESIN))}.json"
     cal = calibrate(design, level, progress=progress, **kw)
+    store(cal, design, folder, level, kw.get("material", RESIN))
+    return cal, False
+
+
+def store(
+    cal: FECalibration,
+    design: Design,
+    folder: str | os.PathLike,
+    level: str,
+    material: Material = RESIN,
+) -> Path:
+    """Write a calibration into the cache folder under its key (atomically: a reader sees
+    the old entry or the whole new one)."""
+    folder = Path(folder)
+    path = folder / f"fe-{cache_key(design, level, material)}.json"
     folder.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=".fe-", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as f:
             json.dump(cal.to_dict(), f, indent=1, sort_keys=True)
-        os.replace(tmp, path)  # atomic: a reader sees the old entry or the whole new one
+        os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return cal, False
+    return path
