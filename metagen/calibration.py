@@ -162,7 +162,7 @@ def params_for(
     what the calibration was. ``youngs`` in Pa scales every stiffness; ``progress(fraction,
     stage)`` follows any calibration that has to run."""
     from .model import params_from_design
-    from .model.params import PAPER_ALPHA, PAPER_K, PAPER_KB, PAPER_R_MM, PAPER_Y
+    from .model.params import PAPER_ALPHA, PAPER_K, PAPER_KB, PAPER_R_MM, PAPER_Y, SHAPE_FIELDS
 
     if source not in SOURCES:
         from .errors import ParameterError
@@ -183,9 +183,12 @@ def params_for(
             source={
                 **{k: "paper" for k in ("k", "kb", "alpha", "r")},
                 "youngs": base.source.get("youngs", "paper"),
-                # the paper's constants on another design: how it departs, not a mapping
+                # the paper's constants hold at the paper's shape only: every departure
                 "extrapolation": [
-                    r for r in base.source.get("extrapolation", []) if "mapped to" not in r
+                    f"{f} = {getattr(design, f):g} (the paper's constants are its, "
+                    f"{getattr(Design(), f):g})"
+                    for f in SHAPE_FIELDS
+                    if getattr(design, f) != getattr(Design(), f)
                 ],
             },
         )

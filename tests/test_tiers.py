@@ -98,6 +98,9 @@ def test_paper_constants_on_another_design_are_not_called_mapped():
     p, info = tiers.params_for(Design(c=4.5), "paper")
     assert p.kb == PAPER_KB and all(p.source[k] == "paper" for k in ("k", "kb", "alpha", "r"))
     assert not any("mapped" in r for r in p.source["extrapolation"])
+    # ... and say that they are the paper design's, off its shape
+    assert p.source["extrapolation"] == ["c = 4.5 (the paper's constants are its, 4.7)"]
+    assert tiers.params_for(Design(layers=6), "paper")[0].source["extrapolation"] == []
 
 
 def test_predict_says_which_tier_gave_its_constants(monkeypatch):
