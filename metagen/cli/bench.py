@@ -28,6 +28,12 @@ def bench(
     ] = False,
     json_out: C.Json = False,
     out: C.Out = Path("out/bench"),
+    designs: Annotated[
+        int, typer.Option(help="fe-sweep: how many designs (--quick: 4).", min=1, max=1000)
+    ] = 32,
+    seed: Annotated[
+        int, typer.Option(help="fe-sweep: the Latin hypercube's seed (the held-out set: 1).")
+    ] = 0,
 ):
     """Time the geometry (and model) against their baselines, side by side in one run."""
     with C.guard("benchmarking", {}):
@@ -67,7 +73,8 @@ def bench(
             d = result["design"] = B.run_design(quick=quick, progress=progress)
             blobs["design_commands.csv"] = csv_bytes(d["commands"])
         if what == BenchWhat.fe_sweep:  # not part of all: minutes of FE
-            rows = result["fe_sweep"] = B.fe_sweep(n=4 if quick else 32, progress=progress)
+            n = 4 if quick else designs
+            rows = result["fe_sweep"] = B.fe_sweep(n=n, seed=seed, progress=progress)
             blobs["fe_sweep.csv"] = csv_bytes(rows)
         write_into(out, blobs)
         if json_out:
