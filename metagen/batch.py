@@ -39,6 +39,7 @@ from .model.params import (
     _paper_geometry,
 )
 from .model.predict import ZERO_THRESHOLD, _branch_delta
+from .shape import curvature
 
 CHUNK = 96  # candidates per block of the compliance grid (121 x 161 points each)
 
@@ -111,8 +112,8 @@ class Batch:
 
 # --------------------------------------------------------------------------- geometry
 def _argmax_rows(f, lo: float, hi: float, n_rows: int, n: int = 257, rounds: int = 4):
-    """:func:`metagen.shape._argmax` for N functions at once: f maps an (N, m) array of u to
-    (N, m) values; the same grid and refinement, so the same maximum."""
+    """:func:`metagen.shape._argmax_at` for N functions at once: f maps an (N, m) array of u
+    to (N, m) values; the same grid and refinement, so the same (maximum, where)."""
     u = np.broadcast_to(np.linspace(lo, hi, n), (n_rows, n))
     idx = np.arange(n_rows)
     for _ in range(rounds):
@@ -121,7 +122,9 @@ def _argmax_rows(f, lo: float, hi: float, n_rows: int, n: int = 257, rounds: int
         h = u[:, 1] - u[:, 0]
         uk = u[idx, k]
         u = np.linspace(np.maximum(lo, uk - h), np.minimum(hi, uk + h), 33, axis=1)
-    return np.max(f(u), axis=1)
+    v = f(u)
+    k = np.argmax(v, axis=1)
+    return v[idx, k], u[idx, k]
 
 
 def _s(u, a, b, c):
@@ -132,13 +135,13 @@ def _extents(a, b, c, r_outer):
     """max x of the contour (its half-width) and max y / sqrt(R^2 + x^2) (its half-height
     per unit radius): what both hinge widths follow from (:func:`metagen.shape.hinge_gaps`)."""
     A, B, C, R = (v[:, None] for v in (a, b, c, r_outer))
-    x_max = _argmax_rows(lambda u: _s(u, A, B, C) * np.cos(u), 0.0, math.pi / 4.0, len(a))
+    x_max, tip = _argmax_rows(lambda u: _s(u, A, B, C) * np.cos(u), 0.0, math.pi / 4.0, len(a))
 
     def z_rel(u):
         s = _s(u, A, B, C)
         return (s * np.sin(u)) / np.hypot(R, s * np.cos(u))
 
-    return x_max, _argmax_rows(z_rel, math.pi / 4.0, math.pi / 2.0, len(a))
+    return x_max, _argmax_rows(z_rel, math.pi / 4.0, math.pi / 2.0, len(a))[0], tip
 
 
 def _hinges(x_max, z_rel_max, pores, r_outer, pitch_z, rho):
@@ -188,6 +191,15 @@ def _compliance(a, b, c, pores, r_outer, r_inner, pitch_z) -> np.ndarray:
                 area = np.trapezoid(ang * rho, rho[:, 0], axis=0)
                 out[row] = float(np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0]))
     return out
+
+
+def _notch(t, u, a, b, c, r_outer, r_inner) -> np.ndarray:
+    """:func:`metagen.model.params._notch_hinge` for N designs (t the outer vertical hinge,
+    u the lobe's tip)."""
+    curv = curvature(u, a, b, c)
+    r_n = 1.0 / np.maximum(curv, 1e-12)
+    ro, ri = r_outer, r_inner
+    return t**2.5 / np.sqrt(r_n) * (ro**3 - ri**3) / (3.0 * ro * ro)
 
 
 def _closing(a, b, c) -> np.ndarray:
@@ -279,9 +291,10 @@ def evaluate(
     ok = why == ""
     nan = np.full(N, np.nan)
     circ_o, circ_i, ax_o, ax_i = nan.copy(), nan.copy(), nan.copy(), nan.copy()
+    tip = nan.copy()
     idx = np.flatnonzero(ok)
     if len(idx):
-        x_max, zr = _extents(*(g[k][idx] for k in ("a", "b", "c", "r_outer")))
+        x_max, zr, tip[idx] = _extents(*(g[k][idx] for k in ("a", "b", "c", "r_outer")))
         n, R, ri, p = (g[k][idx] for k in ("pores", "r_outer", "r_inner", "pitch_z"))
         circ_o[idx], ax_o[idx] = _hinges(x_max, zr, n, R, p, R)
         circ_i[idx], ax_i[idx] = _hinges(x_max, zr, n, R, p, ri)
@@ -304,7 +317,7 @@ def evaluate(
         printable = ok & fits & (feature_min >= printer.ligament_error)
         between = (features >= printer.ligament_error) & (features < printer.ligament_warning)
         warning = ok & between.any(axis=0)  # as metagen check's warnings: not the errors
-    model = _model(g, ok, circ_o, youngs, phi_max)
+    model = _model(g, ok, circ_o, tip, youngs, phi_max)
     return Batch(
         **{k: g[k] for k in ("a", "b", "c", "pitch_z", "layers", "pores", "r_outer")},
         r_inner=g["r_inner"],
@@ -323,7 +336,7 @@ def evaluate(
     )
 
 
-def _model(g: dict, ok: np.ndarray, circ_o: np.ndarray, youngs: float, phi_max: float) -> dict:
+def _model(g: dict, ok, circ_o, tip, youngs: float, phi_max: float) -> dict:
     """Mapped constants (:func:`metagen.model.params_from_design`) and the analytic screen
     (:func:`metagen.model.screen`) for the valid candidates."""
     N = len(ok)
@@ -360,6 +373,8 @@ def _model(g: dict, ok: np.ndarray, circ_o: np.ndarray, youngs: float, phi_max: 
             ),
             "closing": np.log(_closing(a, b, c) / paper["closing"]),
             "a": np.minimum(np.maximum(a, lo), hi) - d0.a,
+            "notch": np.log(_notch(circ_o[idx], tip[idx], a, b, c, R, ri) / paper["notch"]),
+            "pitch": np.log(p / d0.pitch_z),
         }
         at_paper = (
             (a == d0.a)

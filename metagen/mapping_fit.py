@@ -80,14 +80,14 @@ def fit(rows: list[dict], holdout: list[dict] | None = None, laws=None) -> dict:
             "fit_error": _errors(A @ beta - y),
             "leave_one_out_error": _errors(loo),
             # the law before the fit: k and k_b linear in compliance and bending, theta_c in q
-            "unfitted_error": _errors(A @ _unfitted(name, law) - y),
+            "unfitted_error": _errors(_unfitted_residuals(data, name)),
         }
         if held:
             Ah, yh = _system(held, name, law)
             if len(yh):
                 res["held_out_error"] = _errors(Ah @ beta - yh)
                 res["held_out_shipped_error"] = _errors(Ah @ _shipped(name, law) - yh)
-                res["held_out_unfitted_error"] = _errors(Ah @ _unfitted(name, law) - yh)
+                res["held_out_unfitted_error"] = _errors(_unfitted_residuals(held, name))
         out[name] = res
     return out
 
@@ -96,8 +96,12 @@ def _shipped(name: str, law: tuple[str, ...]) -> np.ndarray:
     return np.array([MAPPING_LAWS[name].get(x, 0.0) for x in law])
 
 
-def _unfitted(name: str, law: tuple[str, ...]) -> np.ndarray:
-    """The rules of thumb the fitted laws replaced (exponent 1 on the one controlling
-    quantity, r = c)."""
-    old = {"k": {"compliance": 1.0}, "kb": {"bending": 1.0}, "theta_c": {"closing": 1.0}}
-    return np.array([old.get(name, {}).get(x, 0.0) for x in law])
+# the rules of thumb the fitted laws replaced: exponent 1 on the one controlling quantity
+# (k the axial compliance, k_b the hinges' w^3 measure, theta_c the throat), r = c
+RULES_OF_THUMB = {"k": {"compliance": 1.0}, "kb": {"bending": 1.0}, "theta_c": {"closing": 1.0}}
+
+
+def _unfitted_residuals(data, name: str) -> np.ndarray:
+    rule = RULES_OF_THUMB.get(name, {})
+    pts = [(f, t[name]) for f, t in data if name in t]
+    return np.array([sum(b * f[x] for x, b in rule.items()) - y for f, y in pts])

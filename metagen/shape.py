@@ -131,13 +131,26 @@ def _min_distance(f, g, n: int = 256, rounds: int = 5) -> tuple[float, float, fl
 
 def _argmax(f, lo: float, hi: float, n: int = 257, rounds: int = 4) -> float:
     """Maximum of a smooth 1-D function on [lo, hi] by grid search and grid refinement."""
+    return _argmax_at(f, lo, hi, n, rounds)[0]
+
+
+def _argmax_at(f, lo: float, hi: float, n: int = 257, rounds: int = 4) -> tuple[float, float]:
+    """(maximum, where) of a smooth 1-D function on [lo, hi], as :func:`_argmax`."""
     u = np.linspace(lo, hi, n)
     for _ in range(rounds):
         v = f(u)
         k = int(np.argmax(v))
         h = u[1] - u[0]
         u = np.linspace(max(lo, u[k] - h), min(hi, u[k] + h), 33)
-    return float(np.max(f(u)))
+    v = f(u)
+    k = int(np.argmax(v))
+    return float(v[k]), float(u[k])
+
+
+def lobe_tip(a: float, b: float, c: float) -> float:
+    """The contour parameter u where the lobe comes closest to the vertical beam's mid-line
+    (max of x = s cos u on [0, pi/4]): the hinge's notch."""
+    return _argmax_at(lambda u: s_of_u(u, a, b, c) * np.cos(u), 0.0, math.pi / 4.0)[1]
 
 
 def hinge_gaps(a, b, c, pores: int, r_outer: float, pitch_z: float, rho: float):

@@ -215,16 +215,18 @@ def test_constants_out_of_range_are_refused_by_name(kw, name):
 
 
 def test_a_valid_design_mapped_out_of_range_says_the_mapping_did_it():
-    # a 0.08 mm pitch: hinges as thick as the beams are long, 2 k_b/(k a0^2) > 1e4
+    # three pin-prick pores a metre apart: hinges wider than the beams are long,
+    # 2 k_b/(k a0^2) = 4e4 > 1e4
+    tiny = Design(pitch_z=1000.0, c=0.01, pores=3)
     with pytest.raises(ParameterError) as err:
-        params_from_design(Design(pitch_z=0.08, c=0.01))
+        params_from_design(tiny)
     assert err.value.name == "kb" and "mapping from this design's geometry" in str(err.value)
     # the user's Y alone moves k_b out: Y is named
     big = Design(r_outer=600, r_inner=300, pitch_z=400, c=160)
     with pytest.raises(ParameterError) as err:
         params_from_design(big, youngs=1e13)
     assert err.value.name == "youngs"
-    assert screen_designs([Design(pitch_z=0.08, c=0.01)])[0]["reasons"]["delta_b"]
+    assert screen_designs([tiny])[0]["reasons"]["delta_b"]
 
 
 def test_the_tallest_column_with_a_soft_hinge_is_bounded():
