@@ -342,6 +342,62 @@ def screen_chunk(payload) -> list[dict]:
     return evaluate_points(grid, lo, hi, **kw)
 
 
+# ----------------------------------------------------------------------------- the FE tier
+FE_COLUMNS = (*COLUMNS, "tier", "k_N_per_m", "kb_N_m")
+FE_LEVELS = ("coarse", "default")
+
+
+def _sign_in(regimes: list[dict], delta: float) -> str | None:
+    for w in regimes:
+        if w["from"] <= delta and (w["to"] is None or delta < w["to"]):
+            return w["G_n_sign"]
+    return None
+
+
+def fe_points(grid: Grid, lo: int, hi: int, *, delta: float, printer, level: str) -> list[dict]:
+    """Rows for points lo..hi with the model's constants from the FE tier: each valid point
+    calibrated at mesh ``level`` (cached by design, so a rerun or a resumed sweep reads it),
+    its fe-anchored constants fed to the screen's closed forms. A point the FE tier has no
+    constants for (a mesh that fails, a contour without contact arms) keeps its validity and
+    printability, and its onsets are empty with the FE tier's reason: no silent fall back to
+    the mapping."""
+    from .calibration import params_for
+    from .errors import MetagenError
+    from .model.predict import screen
+
+    tier = f"fe-anchored ({level} mesh)"
+    rows = evaluate_points(grid, lo, hi, delta=delta, printer=printer)
+    for r in rows:
+        r.update(tier=tier, k_N_per_m=None, kb_N_m=None)
+        if not r["valid"] or "the model has no constants" in r["reason"]:
+            continue  # not a design, or not one the model takes: nothing to calibrate
+        d = Design(**{k: r[k] for k in PARAMS})
+        try:
+            p, _ = params_for(d, "fe-anchored", level=level)
+        except MetagenError as exc:
+            r.update(delta_b=None, delta_c=None, G_n_sign=None)
+            r["reason"] = f"delta_b, delta_c, G_n_sign: the FE tier has none: {exc}"
+            continue
+        sc = screen([p])[0]
+        r.update(
+            k_N_per_m=p.k,
+            kb_N_m=p.kb,
+            delta_b=sc["delta_b"],
+            delta_c=sc["delta_c"] if sc["delta_b"] is not None else None,
+            G_n_sign=_sign_in(sc["regimes"], delta),
+        )
+        empty = [k for k in ("delta_b", "delta_c", "G_n_sign") if r[k] is None]
+        why = "; ".join(sc["reasons"].get(k, "") for k in empty if sc["reasons"].get(k))
+        r["reason"] = f"{', '.join(empty)}: {why}" if empty else ""
+    return rows
+
+
+def fe_chunk(payload) -> list[dict]:
+    """One task of an FE map (module level, for Dask's process workers)."""
+    grid, lo, hi, kw = payload
+    return fe_points(grid, lo, hi, **kw)
+
+
 def map_rows(
     grid: Grid,
     *,

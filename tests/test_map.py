@@ -353,3 +353,52 @@ def test_whole_chunks_in_any_order_end_in_task_order(tmp_path):
     res = M.run_sweep(tasks, M.screen_chunk, path, engine="serial")
     assert (res.computed, res.resumed) == (0, len(tasks))
     assert path.read_bytes() == full
+
+
+# ----------------------------------------------------------------- the FE tier's map
+def test_an_fe_map_uses_fe_anchored_constants_and_resumes(tmp_path, monkeypatch):
+    """The FE tier's map: each valid point's constants come from params_for(fe-anchored),
+    the CSV says so per row, a failing calibration leaves that point empty with the FE
+    tier's reason (no fall back to the mapping), and a rerun recomputes nothing."""
+    import metagen.calibration as cal
+    from metagen.errors import MetagenError
+    from metagen.model import params_from_design
+
+    calls = []
+
+    def fake(design, source="auto", *, level="default", **kw):
+        calls.append((design.a, design.b, level))
+        if design.a < -0.215:
+            raise MetagenError("the mesher gave up (a test's stand-in for a failed FE run)")
+        p = params_from_design(design)
+        return p.with_overrides(kb=2.0 * p.kb), {"used": "fe-anchored"}
+
+    monkeypatch.setattr(cal, "params_for", fake)
+    out = tmp_path / "o"
+    args = ["--tier", "fe", "--x-range", "-0.23:-0.19", "--y-range", "0.26:0.30"]
+    args += ["--nx", "3", "--ny", "2", "--out", str(out)]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    header, rows = M.read_csv(out / "map.csv")
+    assert header == list(M.FE_COLUMNS) and len(rows) == 6
+    assert {row["tier"] for row in rows} == {"fe-anchored (coarse mesh)"}
+    assert all(level == "coarse" for *_, level in calls) and len(calls) == 6
+    for row in rows:
+        d = Design(
+            **{
+                k: float(row[k]) if k not in ("pores", "layers") else int(row[k])
+                for k in ("a", "b", "c", "pitch_z", "pores", "layers", "r_outer", "r_inner")
+            }
+        )
+        if d.a < -0.215:  # the failed calibrations: empty, with the reason
+            assert row["delta_b"] == "" and "the mesher gave up" in row["reason"]
+            continue
+        p = params_from_design(d)
+        want = screen_designs([d])[0]["delta_b"]
+        got = float(row["delta_b"])
+        assert float(row["kb_N_m"]) == pytest.approx(2.0 * p.kb)
+        assert got > want  # a stiffer hinge buckles later: the FE constants were used
+    calls.clear()
+    again = runner.invoke(app, args)
+    assert again.exit_code == 0 and calls == []  # resumed: every point was in the CSV
+    assert "6 resumed" in again.output

@@ -19,6 +19,16 @@ class Engine(StrEnum):
     dask = "dask"
 
 
+class Tier(StrEnum):
+    screen = "screen"
+    fe = "fe"
+
+
+class Mesh(StrEnum):
+    coarse = "coarse"
+    default = "default"
+
+
 AXES_HELP = "one of a, b, c (mm), pitch_z (mm)"
 # the library's argument names, as the user wrote them
 FLAGS = {
@@ -190,12 +200,26 @@ def map_command(
         typer.Option(help="Local Dask workers (one thread each).", show_default="CPU count"),
     ] = None,
     chunk: Annotated[
-        int, typer.Option(help="Grid points per task (a resumed sweep needs the same value).")
-    ] = 256,
+        int | None,
+        typer.Option(
+            help="Grid points per task (a resumed sweep needs the same value).",
+            show_default="256 for the screen, 1 for fe",
+        ),
+    ] = None,
+    tier: Annotated[
+        Tier,
+        typer.Option(
+            help="screen: the mapped constants (instant). fe: each point calibrated by finite "
+            "elements (--mesh; seconds a point, cached), its fe-anchored constants screened; "
+            "map.csv is streamed and resumable with either engine."
+        ),
+    ] = Tier.screen,
+    mesh: Annotated[Mesh, typer.Option(help="FE mesh level for --tier fe.")] = Mesh.coarse,
     json_out: C.Json = False,
 ):
-    """Map the cheap screen over two design parameters: delta_b, delta_c and the sign of G_n
-    at --delta, with the invalid and unprintable regions; writes map.csv and map.png."""
+    """Map the cheap screen (or FE-calibrated constants, --tier fe) over two design
+    parameters: delta_b, delta_c and the sign of G_n at --delta, with the invalid and
+    unprintable regions; writes map.csv and map.png."""
     opts = {
         "c": c,
         "min_beam": min_beam,
@@ -206,7 +230,7 @@ def map_command(
         "r_inner": r_inner,
     }
     t_start = time.perf_counter()
-    with C.guard("mapping the screen", opts):
+    with C.guard("mapping the design space", opts):
         from .. import design_map as M
         from ..errors import ParameterError
         from ..io.atomic import write_bytes, write_into
@@ -235,13 +259,17 @@ def map_command(
                 ny,
                 {k: v for k, v in fixed.items() if v is not None},
             )
+            if chunk is None:
+                chunk = 1 if tier is Tier.fe else M.CHUNK_POINTS
             if chunk < 1:
                 raise ParameterError("chunk_points", chunk, "an integer >= 1")
         except ParameterError as exc:
             raise _flagged(exc) from None
         profile = load_printer(printer)
-        tasks = M.tasks_for(grid, chunk, delta=delta, printer=profile)
         use_dask = engine is Engine.dask or scheduler is not None
+        fe = tier is Tier.fe
+        kw = {"delta": delta, "printer": profile} | ({"level": mesh.value} if fe else {})
+        tasks = M.tasks_for(grid, chunk, **kw)
         seconds = {}
         t0 = time.perf_counter()
         with C.progress_bar(f"map, {len(grid):,} designs") as update:
@@ -249,21 +277,31 @@ def map_command(
             def progress(done, total):
                 update(done / max(total, 1))
 
-            if use_dask:
+            if use_dask or fe:  # streamed and resumable: one task may take seconds
                 res = _sweep(
                     tasks,
-                    M.screen_chunk,
+                    M.fe_chunk if fe else M.screen_chunk,
                     scheduler,
                     progress,
                     check=M.grid_check(grid, chunk, delta),
                     n_workers=workers,
                     csv_path=Path(out) / "map.csv",
+                    columns=M.FE_COLUMNS if fe else M.COLUMNS,
+                    engine="dask" if use_dask else "serial",
                 )
                 A = M.arrays(grid, M.iter_csv(res.csv_path))
-                where = f"on {scheduler}" if scheduler else "on a local cluster"
-                how = f"dask {where}: {res.computed} of {len(tasks)} chunks computed" + (
+                where = (
+                    f"dask on {scheduler}"
+                    if scheduler
+                    else "dask on a local cluster"
+                    if use_dask
+                    else "this process, streamed"
+                )
+                how = f"{where}: {res.computed} of {len(tasks)} chunks computed" + (
                     f", {res.resumed} resumed from {res.csv_path}" if res.resumed else ""
                 )
+                if fe:
+                    how += f"; constants fe-anchored, {mesh.value} mesh"
             else:
                 table, A = M.map_table(
                     grid, delta=delta, printer=profile, chunk_points=chunk, progress=progress
@@ -273,10 +311,11 @@ def map_command(
         t0 = time.perf_counter()
         from ..io.map_plot import map_png
 
-        png = map_png(grid, A, delta=delta, printer_name=profile.name)
+        label = f"FE map (fe-anchored, {mesh.value} mesh)" if fe else "screen map"
+        png = map_png(grid, A, delta=delta, printer_name=profile.name, label=label)
         seconds["picture"] = time.perf_counter() - t0
         files = [str(Path(out) / "map.csv"), str(Path(out) / "map.png")]
-        if use_dask:
+        if use_dask or fe:
             write_bytes(Path(out) / "map.png", png)
         else:
             write_into(Path(out), {"map.csv": table, "map.png": png})

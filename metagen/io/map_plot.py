@@ -9,7 +9,9 @@ from ..design_map import Grid, paper_point
 STAIRS_MAX_CELLS = 250_000  # the picture's region edges follow the cells up to this many
 
 
-def map_png(grid: Grid, A: dict, *, delta: float, printer_name: str = "") -> bytes:
+def map_png(
+    grid: Grid, A: dict, *, delta: float, printer_name: str = "", label: str = "screen map"
+) -> bytes:
     """Three panels over the grid: delta_b, delta_c and the sign of G_n at ``delta``; invalid
     designs grey, the printable region's edge a black line and the mapping's fitted range
     a dashed one on every panel, the paper's design a star where the plane holds it. ``A``:
@@ -19,7 +21,7 @@ def map_png(grid: Grid, A: dict, *, delta: float, printer_name: str = "") -> byt
     from .plots import STYLE, _png
 
     with rc_context({**STYLE, "axes.grid": False, "hatch.color": "0.55"}):
-        return _png(_map_figure(grid, A, delta, printer_name))
+        return _png(_map_figure(grid, A, delta, printer_name, label))
 
 
 def _edges(v: np.ndarray) -> np.ndarray:
@@ -50,7 +52,7 @@ def _label(axis: str) -> str:
     return words[axis]
 
 
-def _map_figure(grid: Grid, A: dict, delta: float, printer_name: str):
+def _map_figure(grid: Grid, A: dict, delta: float, printer_name: str, label: str):
     from matplotlib import colormaps
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.lines import Line2D
@@ -188,7 +190,7 @@ def _map_figure(grid: Grid, A: dict, delta: float, printer_name: str):
     )
     n_valid, n_print = int(valid.sum()), int(A["printable"].sum())
     fig.suptitle(
-        f"screen map, {grid.nx} x {grid.ny} designs ({n_valid:,} valid, {n_print:,} printable); "
+        f"{label}, {grid.nx} x {grid.ny} designs ({n_valid:,} valid, {n_print:,} printable); "
         f"fixed: {grid.describe_fixed()}",
         fontsize=11.5,
         y=1 - 0.15 / 6.0,
