@@ -6,12 +6,39 @@ given. Entry points: :func:`calibrate` (constants with their convergence), :func
 (one mesh), :func:`contact_geometry` (theta_c and r from the contour).
 """
 
-from .analysis import LEVELS, FEAnalysis, FECalibration, MeshStats, Mode, analyze, calibrate
-from .cache import cache_key, cached_calibrate
-from .contact import ContactGeometry, contact_geometry
-from .elasticity import RESIN, Material
-from .errors import FEError, FESolveError, MeshingError
-from .geometry import FULL, REDUCED, Domain, MeshSize
+from importlib import import_module
+
+# name -> module: importing metagen.fe (or its cache) loads none of the FE machinery until
+# a name that needs it is used (PEP 562)
+_WHERE = {
+    "LEVELS": "results",
+    "FEAnalysis": "results",
+    "FECalibration": "results",
+    "MeshStats": "results",
+    "Mode": "results",
+    "analyze": "analysis",
+    "calibrate": "analysis",
+    "cache_key": "cache",
+    "cached_calibrate": "cache",
+    "ContactGeometry": "contact",
+    "contact_geometry": "contact",
+    "RESIN": "material",
+    "Material": "material",
+    "FEError": "errors",
+    "FESolveError": "errors",
+    "MeshingError": "errors",
+    "FULL": "geometry",
+    "REDUCED": "geometry",
+    "Domain": "geometry",
+    "MeshSize": "geometry",
+}
+
+
+def __getattr__(name: str):
+    if name in _WHERE:
+        return getattr(import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "FULL",

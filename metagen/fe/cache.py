@@ -16,10 +16,10 @@ from dataclasses import asdict, fields
 from pathlib import Path
 
 from ..design import Design
-from .analysis import LEVELS, FEAnalysis, FECalibration, MeshStats, Mode, calibrate
 from .contact import ContactGeometry
-from .elasticity import RESIN, Material
 from .geometry import MeshSize
+from .material import RESIN, Material
+from .results import LEVELS, FEAnalysis, FECalibration, MeshStats, Mode
 
 FE_VERSION = 1
 
@@ -84,6 +84,14 @@ def lookup(
         return from_dict(json.loads(path.read_text()))
     except (OSError, ValueError, KeyError, TypeError):
         return None
+
+
+def calibrate(design: Design, level: str = "default", **kw) -> FECalibration:
+    """The FE run behind a cache miss (:func:`metagen.fe.analysis.calibrate`), imported only
+    then: a cache hit never loads gmsh, scikit-fem or the solvers."""
+    from .analysis import calibrate as run
+
+    return run(design, level, **kw)
 
 
 def cached_calibrate(

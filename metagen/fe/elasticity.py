@@ -18,8 +18,6 @@ scikit-fem's to round-off. Dofs are interleaved: dof 3 i + k is node i's compone
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import scipy.sparse as sp
 from skfem import ElementTetP2
@@ -27,27 +25,9 @@ from skfem.quadrature import get_quadrature
 from skfem.refdom import RefTet
 
 from .errors import FESolveError
+from .material import RESIN, Material  # noqa: F401 (the material lives in its own room)
 
 _CHUNK = 8000  # elements per einsum chunk: bounds the (chunk, 30, 30) temporaries
-
-
-@dataclass(frozen=True)
-class Material:
-    """Isotropic linear elastic material; ``youngs`` in MPa (N/mm^2, with lengths in mm)."""
-
-    youngs: float = 3.63
-    poisson: float = 0.49
-
-    @property
-    def mu(self) -> float:
-        return self.youngs / (2.0 * (1.0 + self.poisson))
-
-    @property
-    def lam(self) -> float:
-        return self.youngs * self.poisson / ((1.0 + self.poisson) * (1.0 - 2.0 * self.poisson))
-
-
-RESIN = Material()
 
 
 def reference_gradients(order: int = 2) -> tuple[np.ndarray, np.ndarray]:

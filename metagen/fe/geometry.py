@@ -28,7 +28,6 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..design import OUTER_TRIM_MM, Design
 from ..shape import contour_xy, curvature, s_of_u, sample_contour
@@ -191,6 +190,8 @@ def size_field(design: Design, domain: Domain, size: MeshSize, box, carve: bool 
     """The mesh size (mm) on a regular grid covering ``box`` = (lo, hi): ligament width /
     ``across``, at most ``curvature`` x (distance to the void + its radius of curvature)
     near the voids, graded, clipped to [h_min, h_max]. Returns (axes, values)."""
+    from scipy.spatial import cKDTree  # only when meshing: a cache hit never loads it
+
     lo, hi = np.asarray(box[0], float), np.asarray(box[1], float)
     step = max(size.h_min, 0.25)
     ext = hi - lo
