@@ -29,19 +29,19 @@ from .model.params import (
     CALIBRATION_TOLERANCE,
     DIMENSIONLESS_LIMITS,
     MAPPING_FIT_RANGE,
-    MAPPING_LAWS,
     MM,
     MODEL_LIMITS,
-    PAPER_ALPHA,
-    PAPER_K,
-    PAPER_KB,
     PAPER_Y,
     _paper_geometry,
+    bending_measure,
+    closing_rows,
+    compliance_rows,
+    mapped_constants,
+    mapped_ratios,
+    notch_measure,
 )
-from .model.predict import ZERO_THRESHOLD, _branch_delta
-from .shape import curvature
-
-CHUNK = 96  # candidates per block of the compliance grid (121 x 161 points each)
+from .model.predict import ZERO_THRESHOLD, closed_forms
+from .shape import s_of_u
 
 
 @dataclass(frozen=True)
@@ -127,18 +127,14 @@ def _argmax_rows(f, lo: float, hi: float, n_rows: int, n: int = 257, rounds: int
     return v[idx, k], u[idx, k]
 
 
-def _s(u, a, b, c):
-    return c * ((1.0 - (a + b)) + a * np.cos(4.0 * u) + b * np.cos(8.0 * u))
-
-
 def _extents(a, b, c, r_outer):
     """max x of the contour (its half-width) and max y / sqrt(R^2 + x^2) (its half-height
     per unit radius): what both hinge widths follow from (:func:`metagen.shape.hinge_gaps`)."""
     A, B, C, R = (v[:, None] for v in (a, b, c, r_outer))
-    x_max, tip = _argmax_rows(lambda u: _s(u, A, B, C) * np.cos(u), 0.0, math.pi / 4.0, len(a))
+    x_max, tip = _argmax_rows(lambda u: s_of_u(u, A, B, C) * np.cos(u), 0.0, math.pi / 4.0, len(a))
 
     def z_rel(u):
-        s = _s(u, A, B, C)
+        s = s_of_u(u, A, B, C)
         return (s * np.sin(u)) / np.hypot(R, s * np.cos(u))
 
     return x_max, _argmax_rows(z_rel, math.pi / 4.0, math.pi / 2.0, len(a))[0], tip
@@ -159,53 +155,6 @@ def _s_min(a, b):
         t0 = np.where(b != 0.0, -a / (4.0 * np.where(b != 0.0, b, 1.0)), 2.0)
     inner = np.where((t0 > -1.0) & (t0 < 1.0), f(t0), np.inf)
     return np.minimum(np.minimum(f(-1.0), f(1.0)), inner)
-
-
-def _compliance(a, b, c, pores, r_outer, r_inner, pitch_z) -> np.ndarray:
-    """:func:`metagen.model.params._axial_compliance` for N designs. The sampling grid depends
-    on the pore count, the radii and the pitch only, so candidates sharing those share its
-    angles and cosines, and each costs a few multiply-adds a grid point (the same operations
-    as the scalar code's s(u), so the same bits)."""
-    out = np.empty(len(a))
-    key = np.stack([pores, r_outer, r_inner, pitch_z], axis=1)
-    groups, inverse = np.unique(key, axis=0, return_inverse=True)
-    for gi, (n, R, ri, p) in enumerate(groups):
-        members = np.flatnonzero(inverse.ravel() == gi)
-        n = int(n)
-        psi = np.linspace(-math.pi / n, math.pi / n, 121)[:, None]
-        zeta = np.linspace(-0.5 * p / ri, 0.5 * p / ri, 161)[None, :]
-        x = R * np.tan(psi)
-        y = zeta * np.hypot(R, x)
-        radius, u = np.hypot(x, y), np.arctan2(y, x)
-        cos4, cos8 = np.cos(4.0 * u), np.cos(8.0 * u)
-        rho = np.linspace(ri, R, 17)[:, None]
-        z = np.linspace(-0.5 * p, 0.5 * p, 161)[None, :]
-        zr = z / rho
-        for lo in range(0, len(members), CHUNK):
-            m = members[lo : lo + CHUNK]
-            A, B, C = (v[m, None, None] for v in (a, b, c))
-            inside = radius < C * ((1.0 - (A + B)) + A * cos4 + B * cos8)
-            material = (~inside).mean(axis=1) * (2.0 * math.pi / n)
-            for j, row in enumerate(m):
-                ang = np.interp(zr, zeta[0], material[j])
-                area = np.trapezoid(ang * rho, rho[:, 0], axis=0)
-                out[row] = float(np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0]))
-    return out
-
-
-def _notch(t, u, a, b, c, r_outer, r_inner) -> np.ndarray:
-    """:func:`metagen.model.params._notch_hinge` for N designs (t the outer vertical hinge,
-    u the lobe's tip)."""
-    curv = curvature(u, a, b, c)
-    r_n = 1.0 / np.maximum(curv, 1e-12)
-    ro, ri = r_outer, r_inner
-    return t**2.5 / np.sqrt(r_n) * (ro**3 - ri**3) / (3.0 * ro * ro)
-
-
-def _closing(a, b, c) -> np.ndarray:
-    u = np.linspace(0.0, math.pi / 4.0, 2001)[None, :]
-    s = _s(u, a[:, None], b[:, None], c[:, None])
-    return s.min(axis=1) / s.max(axis=1)
 
 
 # --------------------------------------------------------------------------- evaluate
@@ -367,13 +316,11 @@ def _model(g: dict, ok, circ_o, tip, youngs: float, phi_max: float) -> dict:
         d0 = paper["design"]
         lo, hi = MAPPING_FIT_RANGE["a"]
         feats = {
-            "compliance": np.log(paper["compliance"] / _compliance(a, b, c, n, R, ri, p)),
-            "bending": np.log(
-                ((circ_o[idx] / R) ** 3 * (R**4 - ri**4) / 4.0 / p) / paper["bending"]
-            ),
-            "closing": np.log(_closing(a, b, c) / paper["closing"]),
+            "compliance": np.log(paper["compliance"] / compliance_rows(a, b, c, n, R, ri, p)),
+            "bending": np.log(bending_measure(circ_o[idx], R, ri, p) / paper["bending"]),
+            "closing": np.log(closing_rows(a, b, c) / paper["closing"]),
             "a": np.minimum(np.maximum(a, lo), hi) - d0.a,
-            "notch": np.log(_notch(circ_o[idx], tip[idx], a, b, c, R, ri) / paper["notch"]),
+            "notch": np.log(notch_measure(circ_o[idx], tip[idx], a, b, c, R, ri) / paper["notch"]),
             "pitch": np.log(p / d0.pitch_z),
         }
         at_paper = (
@@ -385,17 +332,11 @@ def _model(g: dict, ok, circ_o, tip, youngs: float, phi_max: float) -> dict:
             & (ri == d0.r_inner)
             & (p == d0.pitch_z)
         )
-        ratio = {}
-        for name, law in MAPPING_LAWS.items():
-            total = sum(beta * feats[x] for x, beta in law.items())
-            ratio[name] = np.where(at_paper, 1.0, np.exp(total))
-        theta_c = (0.5 * math.pi - 2.0 * PAPER_ALPHA) * ratio["theta_c"]
-        alpha = 0.5 * (0.5 * math.pi - np.minimum(theta_c, 0.5 * math.pi - 1e-3))
-        k = PAPER_K * (youngs / PAPER_Y) * ratio["k"]
-        kb = PAPER_KB * (youngs / PAPER_Y) * ratio["kb"]
-        r = c * MM * ratio["r"]
+        ratio = {name: np.where(at_paper, 1.0, v) for name, v in mapped_ratios(feats).items()}
+        m = mapped_constants(ratio, c, youngs)
+        k, kb, alpha, r = m["k"], m["kb"], m["alpha"], m["r"]
         a0 = p * MM
-        theta_c = 0.5 * math.pi - 2.0 * alpha
+        theta_c = 0.5 * math.pi - 2.0 * alpha  # as ModelParams.theta_c
         q = 2.0 * kb / (k * a0 * a0)
         # the model's range (ModelParams would refuse): the first constant outside it
         e = np.full(len(idx), "", dtype=object)
@@ -412,21 +353,11 @@ def _model(g: dict, ok, circ_o, tip, youngs: float, phi_max: float) -> dict:
         e[(e == "") & (l > 200)] = "more than 200 layers: beyond the model"
         err[idx] = e
         good = e == ""
-        kc = k * r * r
         Rm = 0.5 * (R + ri) * MM
         h0 = l * a0
         J = 0.5 * math.pi * ((R * MM) ** 4 - (ri * MM) ** 4)
-        with np.errstate(all="ignore"):
-            db = np.where(q < 0.25, 0.5 * (1.0 - np.sqrt(np.maximum(1.0 - 4.0 * q, 0.0))), np.nan)
-            dc = _branch_delta(k, kb, kc, a0, theta_c, theta_c)
-            gam = phi_max * Rm / h0
-            d_plus = _branch_delta(k, kb, kc, a0, theta_c, np.maximum(theta_c - gam, 1e-9))
-            d_end = _branch_delta(
-                k, kb, kc, a0, theta_c, np.minimum(theta_c + gam, 0.5 * math.pi - 1e-9)
-            )
-        dc = np.where(np.isfinite(db), dc, np.nan)  # no buckling, no contact (as the screen)
-        lim_a = n * Rm * Rm * 2.0 * kb / (a0 * J * youngs)
-        lim_b = n * Rm * Rm * k * a0 / (2.0 * J * youngs)
+        f = closed_forms(k, kb, k * r * r, a0, theta_c, h0, Rm, n, J, youngs, phi_max)
+        db = f["delta_b"]
         twist = np.where(np.isfinite(db), h0 / Rm * math.sqrt(2.0), np.nan)  # the paper's A
         vals = dict(
             twist_coefficient=twist,
@@ -436,11 +367,11 @@ def _model(g: dict, ok, circ_o, tip, youngs: float, phi_max: float) -> dict:
             r_mm=r / MM,
             bending_ratio=q,
             delta_b=db,
-            delta_c=dc,
-            delta_plus=d_plus,
-            delta_end=d_end,
-            lim_a=lim_a,
-            lim_b=lim_b,
+            delta_c=f["delta_c"],
+            delta_plus=f["delta_plus"],
+            delta_end=f["delta_end"],
+            lim_a=f["lim_a"],
+            lim_b=f["lim_b"],
         )
         for name, v in vals.items():
             out[name][idx] = np.where(good, v, np.nan)

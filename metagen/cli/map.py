@@ -240,15 +240,7 @@ def map_command(
             raise ParameterError("--delta", delta, "a compression strain in [0, 1)")
         if workers is not None and workers < 1:
             raise ParameterError("--workers", workers, "an integer >= 1")
-        fixed = {
-            "c": c,
-            "min_beam": min_beam,
-            "pores": pores,
-            "layers": layers,
-            "pitch_z": pitch_z,
-            "r_outer": r_outer,
-            "r_inner": r_inner,
-        }
+        fixed = opts  # the fixed design values, as given
         try:
             grid = M.grid(
                 x,

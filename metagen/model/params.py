@@ -192,24 +192,18 @@ class ModelParams:
 
 
 # --------------------------------------------------------------------------- the mapping
+CHUNK = 96  # designs per block of the compliance grid (121 x 161 points each)
+
+
 def _axial_compliance(design: Design) -> float:
     """Integral of dz / A(z) over one pitch of one column (1/mm): the column's axial
     compliance per unit Young's modulus. A(z) is the material of one sector (angle 2 pi/n)
     between the walls at height z: the integral over rho of rho times the sector's angle
     minus the pore's. Through the cone the pore's section at (rho, z) depends on z / rho
     only, so its angular width is tabulated once over zeta = z / rho and interpolated."""
-    n, R, p = design.pores, design.r_outer, design.pitch_z
-    psi = np.linspace(-math.pi / n, math.pi / n, 121)[:, None]
-    zeta = np.linspace(-0.5 * p / design.r_inner, 0.5 * p / design.r_inner, 161)[None, :]
-    x = R * np.tan(psi)  # the ray through angle psi meets the tangent plane at x
-    y = zeta * np.hypot(R, x)  # and at height z on radius rho comes from this y
-    inside = np.hypot(x, y) < s_of_u(np.arctan2(y, x), design.a, design.b, design.c)
-    material = (~inside).mean(axis=0) * (2.0 * math.pi / n)  # angle of material at zeta
-    rho = np.linspace(design.r_inner, design.r_outer, 17)[:, None]
-    z = np.linspace(-0.5 * p, 0.5 * p, 161)[None, :]
-    ang = np.interp(z / rho, zeta[0], material)
-    area = np.trapezoid(ang * rho, rho[:, 0], axis=0)  # mm^2 at each z
-    return float(np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0]))
+    d = design
+    one = [np.array([v], dtype=float) for v in (d.a, d.b, d.c, d.pores, d.r_outer, d.r_inner)]
+    return float(compliance_rows(*one, np.array([d.pitch_z], dtype=float))[0])
 
 
 def _hinge_bending(design: Design) -> float:
@@ -219,9 +213,7 @@ def _hinge_bending(design: Design) -> float:
     w_out = hinge_gaps(
         design.a, design.b, design.c, design.pores, design.r_outer, design.pitch_z, design.r_outer
     )[0]
-    ro, ri = design.r_outer, design.r_inner
-    integral = (w_out / ro) ** 3 * (ro**4 - ri**4) / 4.0
-    return integral / design.pitch_z
+    return bending_measure(w_out, design.r_outer, design.r_inner, design.pitch_z)
 
 
 def _notch_hinge(design: Design) -> float:
@@ -234,17 +226,67 @@ def _notch_hinge(design: Design) -> float:
         design.a, design.b, design.c, design.pores, design.r_outer, design.pitch_z, design.r_outer
     )[0]
     u = lobe_tip(design.a, design.b, design.c)
-    r_n = 1.0 / max(float(curvature(u, design.a, design.b, design.c)), 1e-12)
-    ro, ri = design.r_outer, design.r_inner
-    return t**2.5 / math.sqrt(r_n) * (ro**3 - ri**3) / (3.0 * ro * ro)
+    return float(notch_measure(t, u, design.a, design.b, design.c, design.r_outer, design.r_inner))
 
 
 def _closing_ratio(design: Design) -> float:
     """How far the pore can close before its walls touch: the narrowest throat of the contour
     over its widest lobe, min s / max s."""
-    u = np.linspace(0.0, math.pi / 4.0, 2001)
-    s = s_of_u(u, design.a, design.b, design.c)
-    return float(s.min() / s.max())
+    return float(closing_rows(*(np.array([v]) for v in (design.a, design.b, design.c)))[0])
+
+
+def compliance_rows(a, b, c, pores, r_outer, r_inner, pitch_z) -> np.ndarray:
+    """The beams' axial compliance (:func:`_axial_compliance`) of N designs. The sampling
+    grid depends on the pore count, the radii and the pitch only, so candidates sharing those
+    share its angles and cosines, and each costs a few multiply-adds a grid point (the
+    operations of :func:`metagen.shape.s_of_u`)."""
+    out = np.empty(len(a))
+    key = np.stack([pores, r_outer, r_inner, pitch_z], axis=1)
+    groups, inverse = np.unique(key, axis=0, return_inverse=True)
+    for gi, (n, R, ri, p) in enumerate(groups):
+        members = np.flatnonzero(inverse.ravel() == gi)
+        n = int(n)
+        psi = np.linspace(-math.pi / n, math.pi / n, 121)[:, None]
+        zeta = np.linspace(-0.5 * p / ri, 0.5 * p / ri, 161)[None, :]
+        x = R * np.tan(psi)
+        y = zeta * np.hypot(R, x)
+        radius, u = np.hypot(x, y), np.arctan2(y, x)
+        cos4, cos8 = np.cos(4.0 * u), np.cos(8.0 * u)
+        rho = np.linspace(ri, R, 17)[:, None]
+        z = np.linspace(-0.5 * p, 0.5 * p, 161)[None, :]
+        zr = z / rho
+        for lo in range(0, len(members), CHUNK):
+            m = members[lo : lo + CHUNK]
+            A, B, C = (v[m, None, None] for v in (a, b, c))
+            inside = radius < C * ((1.0 - (A + B)) + A * cos4 + B * cos8)
+            material = (~inside).mean(axis=1) * (2.0 * math.pi / n)
+            for j, row in enumerate(m):
+                ang = np.interp(zr, zeta[0], material[j])
+                area = np.trapezoid(ang * rho, rho[:, 0], axis=0)
+                out[row] = float(np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0]))
+    return out
+
+
+def notch_measure(t, u, a, b, c, r_outer, r_inner):
+    """The notch-hinge measure of :func:`_notch_hinge` from the outer vertical hinge's width
+    ``t`` and the lobe's tip ``u`` (floats or arrays)."""
+    curv = curvature(u, a, b, c)
+    r_n = 1.0 / np.maximum(curv, 1e-12)
+    ro, ri = r_outer, r_inner
+    return t**2.5 / np.sqrt(r_n) * (ro**3 - ri**3) / (3.0 * ro * ro)
+
+
+def closing_rows(a, b, c) -> np.ndarray:
+    """The throat over the lobe (:func:`_closing_ratio`) of N designs."""
+    u = np.linspace(0.0, math.pi / 4.0, 2001)[None, :]
+    s = s_of_u(u, a[:, None], b[:, None], c[:, None])
+    return s.min(axis=1) / s.max(axis=1)
+
+
+def bending_measure(w_out, r_outer, r_inner, pitch_z):
+    """The hinges' w^3 measure of :func:`_hinge_bending` from the outer vertical hinge's
+    width (floats or arrays)."""
+    return (w_out / r_outer) ** 3 * (r_outer**4 - r_inner**4) / 4.0 / pitch_z
 
 
 _PAPER_GEOMETRY: dict = {}
@@ -349,11 +391,23 @@ def mapping_features(design: Design) -> dict[str, float]:
     }
 
 
-def mapped_ratios(features: dict[str, float]) -> dict[str, float]:
-    """Each mapped constant over the paper's, from :func:`mapping_features`."""
+def mapped_ratios(features: dict) -> dict:
+    """Each mapped constant over the paper's, from :func:`mapping_features` (floats, or
+    arrays of them for :mod:`metagen.batch`)."""
     return {
-        name: math.exp(sum(beta * features[x] for x, beta in law.items()))
+        name: np.exp(sum(beta * features[x] for x, beta in law.items()))
         for name, law in MAPPING_LAWS.items()
+    }
+
+
+def mapped_constants(ratios: dict, c_mm, youngs) -> dict:
+    """k, k_b, alpha and r (SI) from :func:`mapped_ratios` (floats or arrays)."""
+    theta_c = (0.5 * math.pi - 2.0 * PAPER_ALPHA) * ratios["theta_c"]
+    return {
+        "k": PAPER_K * (youngs / PAPER_Y) * ratios["k"],
+        "kb": PAPER_KB * (youngs / PAPER_Y) * ratios["kb"],
+        "alpha": 0.5 * (0.5 * math.pi - np.minimum(theta_c, 0.5 * math.pi - 1e-3)),
+        "r": c_mm * MM * ratios["r"],
     }
 
 
@@ -375,8 +429,7 @@ def params_from_design(design: Design, youngs: float | None = None) -> ModelPara
         ratios = mapped_ratios(mapping_features(design))
     else:
         ratios = dict.fromkeys(MAPPING_LAWS, 1.0)  # the calibration point itself: exact
-    theta_c = (0.5 * math.pi - 2.0 * PAPER_ALPHA) * ratios["theta_c"]
-    alpha = 0.5 * (0.5 * math.pi - min(theta_c, 0.5 * math.pi - 1e-3))
+    values = {k: float(v) for k, v in mapped_constants(ratios, design.c, y).items()}
     far = extrapolation(design)
     src = {
         "k": MAPPING_LAW_TEXT["k"] if mapped else "paper",
@@ -392,12 +445,6 @@ def params_from_design(design: Design, youngs: float | None = None) -> ModelPara
             f"(worst) on {e['designs']} designs held out of the fit"
             for name, e in MAPPING_ERROR.items()
         }
-    values = dict(
-        k=PAPER_K * (y / PAPER_Y) * ratios["k"],
-        kb=PAPER_KB * (y / PAPER_Y) * ratios["kb"],
-        alpha=alpha,
-        r=design.c * MM * ratios["r"],
-    )
     try:
         return ModelParams(
             n=design.pores,

@@ -477,6 +477,32 @@ def _screen_source(p: ModelParams) -> dict:
     return {"source": src, "extrapolation": bool(far), "extrapolation_reasons": list(far)}
 
 
+def closed_forms(k, kb, kc, a0, theta_c, h0, R, n, J, Y, phi_max: float = PHI_FIT_MAX) -> dict:
+    """The screen's closed forms on arrays of constants (SI): ``q`` = 2 k_b/(k a0^2),
+    ``delta_b`` (NaN: never buckles), ``delta_c`` (NaN without buckling or a branch at
+    contact), ``delta_plus`` and ``delta_end`` (the buckled branch at theta_c -+ gamma_max),
+    ``gamma_max`` = phi_max R / h0, and ``lim_a``, ``lim_b`` of the straight column's exact
+    limit G_n / Y = a / (1 - delta) - b. Shared by :func:`screen` and :mod:`metagen.batch`."""
+    tc = theta_c
+    q = 2.0 * kb / (k * a0 * a0)
+    with np.errstate(all="ignore"):  # no branch (NaN) is a case of its own
+        db = np.where(q < 0.25, 0.5 * (1.0 - np.sqrt(np.maximum(1.0 - 4.0 * q, 0.0))), np.nan)
+        dc = np.where(np.isfinite(db), _branch_delta(k, kb, kc, a0, tc, tc), np.nan)
+        g = phi_max * R / h0
+        d_plus = _branch_delta(k, kb, kc, a0, tc, np.maximum(tc - g, 1e-9))
+        d_end = _branch_delta(k, kb, kc, a0, tc, np.minimum(tc + g, 0.5 * math.pi - 1e-9))
+    return {
+        "q": q,
+        "delta_b": db,
+        "delta_c": dc,
+        "delta_plus": d_plus,
+        "delta_end": d_end,
+        "gamma_max": g,
+        "lim_a": n * R * R * 2.0 * kb / (a0 * J * Y),
+        "lim_b": n * R * R * k * a0 / (2.0 * J * Y),
+    }
+
+
 def screen(params: list[ModelParams], phi_max: float = PHI_FIT_MAX) -> list[dict]:
     """delta_b, delta_c and the G_n sign windows of many designs at once, from closed forms.
 
@@ -503,16 +529,9 @@ def screen(params: list[ModelParams], phi_max: float = PHI_FIT_MAX) -> list[dict
     )
     tc, h0, R = arr(lambda p: p.theta_c), arr(lambda p: p.h0), arr(lambda p: p.mean_radius)
     n, J, Y = arr(lambda p: p.n), arr(lambda p: p.J), arr(lambda p: p.youngs)
-    q = 2.0 * kb / (k * a0 * a0)
-    with np.errstate(all="ignore"):  # no branch (NaN) is a case of its own, below
-        db = np.where(q < 0.25, 0.5 * (1.0 - np.sqrt(np.maximum(1.0 - 4.0 * q, 0.0))), np.nan)
-        dc = np.where(np.isfinite(db), _branch_delta(k, kb, kc, a0, tc, tc), np.nan)
-        g = phi_max * R / h0
-        d_plus = _branch_delta(k, kb, kc, a0, tc, np.maximum(tc - g, 1e-9))
-        d_end = _branch_delta(k, kb, kc, a0, tc, np.minimum(tc + g, 0.5 * math.pi - 1e-9))
-    # the straight column's limit, G_n / Y = a / (1 - delta) - b
-    lim_a = n * R * R * 2.0 * kb / (a0 * J * Y)
-    lim_b = n * R * R * k * a0 / (2.0 * J * Y)
+    f = closed_forms(k, kb, kc, a0, tc, h0, R, n, J, Y, phi_max)
+    q, db, dc, d_plus, d_end = f["q"], f["delta_b"], f["delta_c"], f["delta_plus"], f["delta_end"]
+    lim_a, lim_b, g = f["lim_a"], f["lim_b"], f["gamma_max"]
     out = []
     for i, p in enumerate(params):
         reasons, notes = _onset_reasons(p, float(db[i]), float(dc[i])), []
