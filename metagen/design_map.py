@@ -17,6 +17,7 @@ this below ~1e5 points: :func:`map_table` evaluates in-process, a chunk at a tim
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -61,6 +62,7 @@ COLUMNS = (
     "G_n_sign",
     "extrapolation",
     "reason",
+    "model",
 )
 SIGNS = {-1: "-", 0: "0", 1: "+"}
 
@@ -307,6 +309,7 @@ def evaluate_points(
             delta_c=dc if known and db is not None else None,
             G_n_sign=SIGNS[int(sign[i])] if known else None,
             extrapolation=bool(res.extrapolation[i]) if valid else None,
+            model=model_stamp(),
             reason=_reason(
                 valid,
                 model_ok,
@@ -368,7 +371,7 @@ def fe_points(grid: Grid, lo: int, hi: int, *, delta: float, printer, level: str
     tier = f"fe-anchored ({level} mesh)"
     rows = evaluate_points(grid, lo, hi, delta=delta, printer=printer)
     for r in rows:
-        r.update(tier=tier, k_N_per_m=None, kb_N_m=None)
+        r.update(tier=tier, k_N_per_m=None, kb_N_m=None, model=model_stamp(fe=True))
         if not r["valid"] or "the model has no constants" in r["reason"]:
             continue  # not a design, or not one the model takes: nothing to calibrate
         d = Design(**{k: r[k] for k in PARAMS})
@@ -443,9 +446,30 @@ def map_table(
     return b"".join(parts), A
 
 
-def grid_check(grid: Grid, chunk_points: int = CHUNK_POINTS, delta: float = DEFAULT_DELTA):
+@functools.lru_cache(maxsize=2)
+def model_stamp(fe: bool = False) -> str:
+    """Which model made a row: metagen's version and a digest of the mapping's laws (and the
+    FE tier's version for an FE map), so a resumed sweep never mixes rows of two models."""
+    import hashlib
+    import json
+
+    from . import __version__
+    from .model.params import MAPPING_LAWS
+
+    blob = json.dumps(MAPPING_LAWS, sort_keys=True)
+    if fe:
+        from .fe.cache import FE_VERSION
+
+        blob += f" fe {FE_VERSION}"
+    return f"metagen {__version__} {hashlib.sha256(blob.encode()).hexdigest()[:10]}"
+
+
+def grid_check(
+    grid: Grid, chunk_points: int = CHUNK_POINTS, delta: float = DEFAULT_DELTA, fe: bool = False
+):
     """For :func:`run_sweep`'s resume: a function that raises where rows already in a CSV
-    are not this grid's (another grid, other fixed values, another delta or chunking)."""
+    are not this grid's (another grid, other fixed values, another delta or chunking) or
+    were made by another model (:func:`model_stamp`)."""
 
     def check(key: str, rows: list[dict]) -> None:
         lo = int(key) * chunk_points
@@ -453,6 +477,7 @@ def grid_check(grid: Grid, chunk_points: int = CHUNK_POINTS, delta: float = DEFA
         for i, r in enumerate(rows):
             expect = {n: cell(want[n][i]) for n in ("ix", "iy", *PARAMS)}
             expect["delta"] = cell(float(delta))
+            expect["model"] = model_stamp(fe)
             for name, v in expect.items():
                 if r.get(name) != v:
                     raise ParameterError(

@@ -402,3 +402,18 @@ def test_an_fe_map_uses_fe_anchored_constants_and_resumes(tmp_path, monkeypatch)
     again = runner.invoke(app, args)
     assert again.exit_code == 0 and calls == []  # resumed: every point was in the CSV
     assert "6 resumed" in again.output
+
+
+def test_a_resume_refuses_rows_another_model_made(tmp_path):
+    """Rows streamed by an older metagen (another mapping) are not mixed into a resumed map."""
+    g = M.grid(**PAPER_GRID)
+    tasks = M.tasks_for(g, 10, delta=0.06)
+    stamp = M.model_stamp()
+    full = M.csv_bytes(M.map_rows(g, chunk_points=10)).decode()
+    assert stamp in full
+    lines = full.splitlines()
+    path = tmp_path / "map.csv"
+    path.write_text("\n".join(lines[:11]).replace(stamp, "metagen 0.0 0123456789") + "\n")
+    with pytest.raises(ParameterError) as err:
+        M.run_sweep(tasks, M.screen_chunk, path, check=M.grid_check(g, 10, 0.06), engine="serial")
+    assert "model" in str(err.value)

@@ -275,7 +275,7 @@ def map_command(
                     M.fe_chunk if fe else M.screen_chunk,
                     scheduler,
                     progress,
-                    check=M.grid_check(grid, chunk, delta),
+                    check=M.grid_check(grid, chunk, delta, fe),
                     n_workers=workers,
                     csv_path=Path(out) / "map.csv",
                     columns=M.FE_COLUMNS if fe else M.COLUMNS,
