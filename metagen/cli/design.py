@@ -163,13 +163,13 @@ def _lines(res: dict) -> list[tuple[str, str]]:
                 )
             )
         rows.append(("  build", _command_line(d)))
+    band = (res["designs"][0].get("uncertainty") or {}) if res["designs"] else {}
     wide = [
         t["label"]
         for t in res["targets"]
         if t["kind"] in ("delta_b", "delta_c")
-        for e in res["designs"][:1]
-        if (e.get("uncertainty") or {}).get(t["kind"])
-        and e["uncertainty"][t["kind"]][1] - e["uncertainty"][t["kind"]][0] > 2 * t["tol"]
+        and band.get(t["kind"])
+        and band[t["kind"]][1] - band[t["kind"]][0] > 2 * t["tol"]
     ]
     if wide:
         calibrated = ((res["designs"][0].get("calibrated") or {}).get("used")) is not None
