@@ -89,11 +89,11 @@ def build(
     """Carve the part, export its mesh to arrays, check it.
 
     Raises ParameterError if it cannot fit the printer and PrintabilityError if it would not
-    print, unless ``force``; GeometryError if the kernel fails. The ``naive`` strategy (the
-    benchmark's baseline) fails wherever float rounding puts a half pore's equator edges
-    exactly in the plane where a clamp is unioned: for the paper's cell at the default
-    tolerance at 2, 16 and 17 layers (of 1-20; none of 1-8 at 0.1 mm), where it raises
-    GeometryError (the clamp union leaves half pores open: the genus is off).
+    print, unless ``force``; GeometryError if the kernel fails. The ``naive`` strategy is
+    the benchmark's baseline. Under manifold3d 3.x it failed wherever float rounding put a
+    half pore's equator edges exactly in the plane where a clamp is unioned (the paper's
+    cell at 2, 16 and 17 layers: half pores left open, genus off); manifold3d 4 unions
+    those coplanar faces soundly, and every strategy gives the right genus at 1-20 layers.
     """
     from . import geometry
     from .io.meshfiles import as_trimesh

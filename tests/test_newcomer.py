@@ -14,7 +14,7 @@ from typer.testing import CliRunner
 from metagen.api import build
 from metagen.cli import app
 from metagen.design import Design
-from metagen.errors import GeometryError, ParameterError
+from metagen.errors import ParameterError
 from metagen.printability import mesh_stats
 
 runner = CliRunner()
@@ -219,11 +219,15 @@ def test_api_strategy_errors_are_parameter_errors():
         build(Design(tolerance=0.1), strategy="bogus")
 
 
-def test_the_naive_baseline_fails_where_its_docstring_says():
+@pytest.mark.parametrize("tolerance", [0.05, 0.1])
+def test_the_naive_baseline_is_sound_where_manifold3d_3_left_half_pores_open(tolerance):
+    # 2 layers: the clamp union's plane held a half pore's equator edges exactly, and
+    # manifold3d 3.x left those half pores open (genus 35, not 33); the docstring says so
     assert "2, 16 and 17 layers" in build.__doc__
-    with pytest.raises(GeometryError, match="genus"):
-        build(Design(layers=2), strategy="naive")
-    assert build(Design(), strategy="naive").stats.genus == 49
+    d = Design(layers=2, tolerance=tolerance)
+    naive = build(d, strategy="naive").stats
+    assert naive.genus == d.expected_genus == 33
+    assert naive.watertight and naive.bodies == 1
 
 
 # -------------------------------------------------------------------- messages
@@ -284,11 +288,30 @@ def test_nothing_stray_on_stderr_without_a_terminal(tmp_path):
 
 
 # ------------------------------------------------------------------------ help
+def _flat(text: str) -> str:
+    """Help text without rich's box and line wrapping."""
+    return " ".join(text.replace("\u2502", " ").split())
+
+
 def test_help_shows_defaults_and_no_value_for_flags():
     out = run("build", "--help").output
-    for needle in ("(4)", "(-0.21)", "(0.05)", "--no-png", "--no-clamps", "--no-force"):
+    flat = _flat(out)
+    for needle in ("[default: 4]", "[default: -0.21]", "[default: 0.05]", "[default: part]"):
+        assert needle in flat, needle
+    for needle in ("--no-png", "--no-clamps", "--no-force"):
         assert needle in out, needle
     for line in out.splitlines():
         if "--json" in line or "--force" in line or "--no-png" in line:
             assert "<bool>" not in line, line
     assert "FILE" in run("check", "--help").output
+
+
+@pytest.mark.parametrize(
+    "command", ["build", "predict", "test", "check", "bench", "calibrate", "design", "map"]
+)
+def test_help_writes_defaults_as_typer_does_elsewhere(command):
+    # typer wraps a string default in parentheses, "[default: (4)]"; every default here
+    # reads "[default: 4]" as typer prints a real one
+    flat = _flat(run(command, "--help").output)
+    assert "[default: (" not in flat
+    assert "[default:" in flat

@@ -50,7 +50,16 @@ def _frame(design: Design, contour: np.ndarray) -> VoidFrame:
     return VoidFrame(lam_out, lam_in)
 
 
+def cylinder(height: float, radius: float, segments: int) -> m3d.Manifold:
+    """A z-axis cylinder of ``segments`` facets from z = 0: the one place that makes them
+    (manifold3d 4 names the facet count ``quality``, where 3.x named it
+    ``circular_segments``)."""
+    return m3d.Manifold.cylinder(height, radius, quality=m3d.CircularQuality(segments=segments))
+
+
 def _check(solid: m3d.Manifold, what: str) -> m3d.Manifold:
+    # manifold3d 4 raises ManifoldError when an errored solid is evaluated; status() reads
+    # the error without evaluating, so a lazy failure is caught here either way
     status = solid.status()
     if status != m3d.Error.NoError:
         raise GeometryError(f"the boolean kernel failed while {what}: {status.name}")
@@ -138,12 +147,8 @@ def pore_voids(design: Design, *, half_rows: bool) -> list[m3d.Manifold]:
 def tube(design: Design, z0: float, height: float) -> m3d.Manifold:
     """The shell r_inner..r_outer from z0 to z0 + height, tessellated from the tolerance."""
     tol, n = design.tolerance, design.pores
-    outer = m3d.Manifold.cylinder(
-        height, design.r_outer, circular_segments=cylinder_segments(design.r_outer, tol, n)
-    )
-    bore = m3d.Manifold.cylinder(
-        height + 2.0, design.r_inner, circular_segments=cylinder_segments(design.r_inner, tol, n)
-    )
+    outer = cylinder(height, design.r_outer, cylinder_segments(design.r_outer, tol, n))
+    bore = cylinder(height + 2.0, design.r_inner, cylinder_segments(design.r_inner, tol, n))
     shell = outer - bore.translate((0.0, 0.0, -1.0))
     return _check(shell.translate((0.0, 0.0, z0)), "making the shell")
 
