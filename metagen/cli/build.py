@@ -103,9 +103,7 @@ def _predict(resolved, predict: bool) -> dict:
 
 @C.with_options(C.DESIGN_OPTIONS, C.MODEL_OPTIONS)
 def build(
-    name: Annotated[
-        str | None, typer.Option(help="Base name of the outputs.", show_default="part")
-    ] = None,
+    name: Annotated[str | None, C.opt(help="Base name of the outputs.", default="part")] = None,
     out: C.Out = Path("out"),
     format: Annotated[Format, typer.Option("--format", help="Mesh files to write.")] = Format.both,
     force: Annotated[

@@ -30,52 +30,60 @@ DEBUG = {"on": os.environ.get("METAGEN_DEBUG", "") not in ("", "0")}
 
 
 # ------------------------------------------------------------------- shared design options
-def _opt(*names, help: str, default: str | None = None, **kw):
-    """An option whose real default comes from the design (or a template), shown in --help."""
-    return typer.Option(*names, help=help, show_default=default or False, **kw)
+def opt(*names, help: str, default: str | None = None, **kw):
+    """An option whose real default comes from the design (or a template), shown in --help.
+
+    The parameter's own default is None (so a template can tell "not given" from "given"),
+    and typer shows a string ``show_default`` in parentheses, ``[default: (4)]``; the
+    default is written into the help instead, in typer's own ``[default: 4]`` form (the
+    bracket escaped from rich markup)."""
+    if default:
+        help = f"{help} \\[default: {default}]"
+    return typer.Option(*names, help=help, show_default=False, **kw)
 
 
 Layers = Annotated[
-    int | None, _opt(help="Full rows of pores (l); h0 = layers * pitch_z.", default="4")
+    int | None, opt(help="Full rows of pores (l); h0 = layers * pitch_z.", default="4")
 ]
-A = Annotated[float | None, _opt("--a", help="Contour shape a in s(u).", default="-0.21")]
-B = Annotated[float | None, _opt("--b", help="Contour shape b in s(u).", default="0.28")]
-C = Annotated[float | None, _opt("--c", help="Pore size c, mm.", default="4.7")]
+A = Annotated[float | None, opt("--a", help="Contour shape a in s(u).", default="-0.21")]
+B = Annotated[float | None, opt("--b", help="Contour shape b in s(u).", default="0.28")]
+C = Annotated[float | None, opt("--c", help="Pore size c, mm.", default="4.7")]
 MinBeam = Annotated[
     float | None,
-    _opt(help="Solve c so the vertical mid-beam at the outer surface is this wide, mm."),
+    opt(help="Solve c so the vertical mid-beam at the outer surface is this wide, mm."),
 ]
-Pores = Annotated[int | None, _opt(help="Pores per ring (n).", default="8")]
-ROuter = Annotated[float | None, _opt(help="Outer radius, mm.", default="12.5")]
-RInner = Annotated[float | None, _opt(help="Inner radius, mm.", default="7.5")]
-PitchZ = Annotated[float | None, _opt(help="Axial pitch, mm (40.1 / 4).", default="10.025")]
-ClampHeight = Annotated[float | None, _opt(help="O-ring clamp height, mm.", default="3")]
+Pores = Annotated[int | None, opt(help="Pores per ring (n).", default="8")]
+ROuter = Annotated[float | None, opt(help="Outer radius, mm.", default="12.5")]
+RInner = Annotated[float | None, opt(help="Inner radius, mm.", default="7.5")]
+PitchZ = Annotated[float | None, opt(help="Axial pitch, mm (40.1 / 4).", default="10.025")]
+ClampHeight = Annotated[float | None, opt(help="O-ring clamp height, mm.", default="3")]
 Clamps = Annotated[
     bool | None,
-    _opt("--clamps/--no-clamps", help="Fuse the O-ring clamps on.", default="clamps", metavar=""),
+    opt("--clamps/--no-clamps", help="Fuse the O-ring clamps on.", default="clamps", metavar=""),
 ]
 Tolerance = Annotated[
     float | None,
-    _opt(
+    opt(
         help="Chord tolerance, mm: how far any facet may stray from the exact surface.",
         default="0.05",
     ),
 ]
 Template = Annotated[
-    str | None, _opt(help="Preset NAME (templates/NAME.toml) or PATH; flags override it.")
+    str | None, opt(help="Preset NAME (templates/NAME.toml) or PATH; flags override it.")
 ]
 K = Annotated[
-    float | None, _opt("--k", help="Stretching stiffness k, N/m (paper 1331).", default="mapped")
+    float | None, opt("--k", help="Stretching stiffness k, N/m (paper 1331).", default="mapped")
 ]
 KB = Annotated[
-    float | None, _opt("--kb", help="Bending stiffness k_b, N m (paper 8.4e-4).", default="mapped")
+    float | None,
+    opt("--kb", help="Bending stiffness k_b, N m (paper 8.4e-4).", default="mapped"),
 ]
-Alpha = Annotated[float | None, _opt(help="Arm spread alpha, rad (paper 0.54).", default="mapped")]
-ArmRadius = Annotated[float | None, _opt(help="Arm distance r, mm (paper 4.7).", default="mapped")]
-Youngs = Annotated[float | None, _opt(help="Young's modulus Y, MPa.", default="3.63")]
+Alpha = Annotated[float | None, opt(help="Arm spread alpha, rad (paper 0.54).", default="mapped")]
+ArmRadius = Annotated[float | None, opt(help="Arm distance r, mm (paper 4.7).", default="mapped")]
+Youngs = Annotated[float | None, opt(help="Young's modulus Y, MPa.", default="3.63")]
 Constants = Annotated[
     str | None,
-    _opt(
+    opt(
         "--constants",
         help="Where the model's constants come from: paper, mapped (rules of thumb), fe "
         "(finite elements of this design), fe-anchored (the paper's times FE(design) / "
@@ -85,7 +93,7 @@ Constants = Annotated[
 ]
 Deltas = Annotated[
     str | None,
-    _opt(
+    opt(
         "--delta",
         help="Pre-compressions: a list 0.05,0.1,0.13 or a range START:STOP:STEP (inclusive).",
         default="0:0.25:0.005",

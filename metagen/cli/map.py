@@ -157,24 +157,16 @@ def map_command(
     delta: Annotated[
         float, typer.Option(help="The pre-compression at which the G_n sign is mapped.")
     ] = 0.06,
-    c: Annotated[
-        float | None, typer.Option("--c", help="Fixed pore size c, mm.", show_default="4.7")
-    ] = None,
+    c: Annotated[float | None, C.opt("--c", help="Fixed pore size c, mm.", default="4.7")] = None,
     min_beam: Annotated[
         float | None,
         typer.Option(help="Set c per design so the outer vertical mid-beam is this wide, mm."),
     ] = None,
-    pores: Annotated[int | None, typer.Option(help="Pores per ring.", show_default="8")] = None,
-    layers: Annotated[int | None, typer.Option(help="Rows of pores.", show_default="4")] = None,
-    pitch_z: Annotated[
-        float | None, typer.Option(help="Fixed axial pitch, mm.", show_default="10.025")
-    ] = None,
-    r_outer: Annotated[
-        float | None, typer.Option(help="Outer radius, mm.", show_default="12.5")
-    ] = None,
-    r_inner: Annotated[
-        float | None, typer.Option(help="Inner radius, mm.", show_default="7.5")
-    ] = None,
+    pores: Annotated[int | None, C.opt(help="Pores per ring.", default="8")] = None,
+    layers: Annotated[int | None, C.opt(help="Rows of pores.", default="4")] = None,
+    pitch_z: Annotated[float | None, C.opt(help="Fixed axial pitch, mm.", default="10.025")] = None,
+    r_outer: Annotated[float | None, C.opt(help="Outer radius, mm.", default="12.5")] = None,
+    r_inner: Annotated[float | None, C.opt(help="Inner radius, mm.", default="7.5")] = None,
     printer: C.Printer = "form2-elastic",
     out: C.Out = Path("out"),
     engine: Annotated[
@@ -197,13 +189,13 @@ def map_command(
     ] = None,
     workers: Annotated[
         int | None,
-        typer.Option(help="Local Dask workers (one thread each).", show_default="CPU count"),
+        C.opt(help="Local Dask workers (one thread each).", default="CPU count"),
     ] = None,
     chunk: Annotated[
         int | None,
-        typer.Option(
+        C.opt(
             help="Grid points per task (a resumed sweep needs the same value).",
-            show_default="256 for the screen, 1 for fe",
+            default="256 for the screen, 1 for fe",
         ),
     ] = None,
     tier: Annotated[

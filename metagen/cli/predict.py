@@ -6,8 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-import typer
-
 from . import common as C
 
 
@@ -129,7 +127,7 @@ def predict(json_out: C.Json = False, *, opts: dict):
 def test_harness(
     name: Annotated[
         str | None,
-        typer.Option(help="Subfolder of --out for the results.", show_default="part"),
+        C.opt(help="Subfolder of --out for the results.", default="part"),
     ] = None,
     out: C.Out = Path("out"),
     *,
