@@ -83,6 +83,7 @@ class Batch:
     bending_ratio: np.ndarray
     delta_b: np.ndarray
     delta_c: np.ndarray
+    contact_compression: np.ndarray
     delta_plus: np.ndarray
     delta_end: np.ndarray
     lim_a: np.ndarray
@@ -299,6 +300,7 @@ def _model(g: dict, ok, circ_o, tip, youngs: float, phi_max: float) -> dict:
             "bending_ratio",
             "delta_b",
             "delta_c",
+            "contact_compression",
             "delta_plus",
             "delta_end",
             "lim_a",
@@ -368,6 +370,7 @@ def _model(g: dict, ok, circ_o, tip, youngs: float, phi_max: float) -> dict:
             bending_ratio=q,
             delta_b=db,
             delta_c=f["delta_c"],
+            contact_compression=f["contact_compression"],
             delta_plus=f["delta_plus"],
             delta_end=f["delta_end"],
             lim_a=f["lim_a"],
@@ -404,7 +407,8 @@ def gn_sign_at(res: Batch, delta: float) -> np.ndarray:
         c1 = np.minimum(np.maximum(crossing(-ZERO_THRESHOLD), 0.0), top)
         c2 = np.minimum(np.maximum(crossing(ZERO_THRESHOLD), c1), top)
         straight = np.where(d < c1, -1, np.where(d < c2, 0, 1))
-        lo = np.where(np.isfinite(lo_p), np.maximum(lo_p, db), db)
+        # NaN: no branch at theta_c - gamma_max; inf: it lies beyond the onset limit
+        lo = np.where(np.isnan(lo_p), db, np.maximum(lo_p, db))
         hi = np.where(np.isfinite(end), np.maximum(end, lo), np.inf)
         buckled = np.where(d < lo, 0, np.where(d < hi, 1, 0))
         sign = np.where(buckles & (d >= db), buckled, straight)

@@ -238,7 +238,7 @@ def grid(
 
 
 # ----------------------------------------------------------------------------- the rows
-def _reason(valid, model_ok, invalid, model_error, has_db, has_dc, q, theta_c, db) -> str:
+def _reason(valid, model_ok, invalid, model_error, has_db, has_dc, q, theta_c, db, at) -> str:
     """Why a row's cells are empty, per column ('' when none is)."""
     if not valid:
         return (
@@ -253,10 +253,9 @@ def _reason(valid, model_ok, invalid, model_error, has_db, has_dc, q, theta_c, d
             "so it has no twist buckling and its beams never tilt to contact"
         )
     if not has_dc:
-        return (
-            f"delta_c: buckles at delta_b = {db:.4g} but its branch has no equilibrium at "
-            f"contact (theta_c = {theta_c:.3g} rad)"
-        )
+        from .model.predict import contact_reason
+
+        return "delta_c: " + contact_reason(theta_c, db, at)
     return ""
 
 
@@ -320,6 +319,7 @@ def evaluate_points(
                 float(res.bending_ratio[i]),
                 float(res.theta_c[i]),
                 db,
+                float(res.contact_compression[i]),
             ),
         )
         rows.append(row)

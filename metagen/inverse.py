@@ -114,7 +114,8 @@ def _float(flag: str, text: str, what: str) -> float:
     return v
 
 
-VALUE_RANGE = {"delta_b": (0.0, 0.5), "delta_c": (0.0, 1.0), "twist": (0.0, 1e3)}
+# the model places onsets below delta = 1/2 (metagen.model.chain.ONSET_LIMIT)
+VALUE_RANGE = {"delta_b": (0.0, 0.5), "delta_c": (0.0, 0.5), "twist": (0.0, 1e3)}
 
 
 def value_target(kind: str, flag: str, text: str) -> Target:

@@ -116,19 +116,22 @@ def _lines(res: dict) -> list[tuple[str, str]]:
                 f"{d['pores']} pores, pitch_z {d['pitch_z']:g} mm: {e['verdict']}",
             )
         )
-        onsets = []
-        for key in ("delta_b", "delta_c"):
-            v = pr[key]
-            onsets.append(f"{key} {v:.4g}" if v is not None else f"{key} none")
+        onsets = [f"{k} {pr[k]:.4g}" for k in ("delta_b", "delta_c") if pr[k] is not None]
         rows.append(("  model", ", ".join(onsets) + "; G_n " + _regimes_text(pr["regimes"])))
+        for key in ("delta_b", "delta_c"):
+            if pr[key] is None:
+                why = pr.get("reasons", {}).get(key, "the model gives no value")
+                rows.append(("  model", f"{key} none: {why}"))
         band = e.get("uncertainty") or {}
-        if band.get("delta_b") and band.get("delta_c"):
-            (b0, b1), (c0, c1) = band["delta_b"], band["delta_c"]
+        spans = [
+            f"{k} {band[k][0]:.3g}..{band[k][1]:.3g}" for k in ("delta_b", "delta_c") if band.get(k)
+        ]
+        if spans:
             rows.append(
                 (
                     "  band",
-                    f"delta_b {b0:.3g}..{b1:.3g}, delta_c {c0:.3g}..{c1:.3g} with the mapped "
-                    "constants off by their median held-out error",
+                    ", ".join(spans) + " with the mapped constants off by their median "
+                    "held-out error" + (f" ({band['note']})" if band.get("note") else ""),
                 )
             )
         rows.append(
@@ -162,6 +165,9 @@ def _lines(res: dict) -> list[tuple[str, str]]:
                     ),
                 )
             )
+            for key in ("delta_b", "delta_c"):
+                if cm.get(key) is None and cm.get("reasons", {}).get(key):
+                    rows.append(("  fe-anchored", f"{key} none: {cm['reasons'][key]}"))
         rows.append(("  build", _command_line(d)))
     band = (res["designs"][0].get("uncertainty") or {}) if res["designs"] else {}
     wide = [

@@ -26,6 +26,15 @@ import numpy as np
 from .equilibrium import Loading, State, contact, newton
 from .params import ModelParams
 
+ONSET_LIMIT = 0.5
+"""The largest compression at which the model places an onset. The buckling equation
+delta (1 - delta) = 2 k_b/(k a0^2) has its two roots either side of 1/2, and only the
+smaller one is an onset; above half compression the chain's beams lie past 60 degrees, far
+outside the moderate rotations the paper's model stands for (its experiments and sweeps end
+below 0.3). A contact the buckled branch reaches only beyond this, such as a round pore's
+(alpha ~ 0, so theta_c ~ 90 degrees and the branch at ~0.999, full compression), is "no
+self-contact", not an onset."""
+
 
 def delta_b(p: ModelParams) -> float:
     """Exact onset of buckling: delta_b (1 - delta_b) = 2 kb / (k a0^2)."""
@@ -36,8 +45,10 @@ def delta_b(p: ModelParams) -> float:
 
 
 def delta_b_formula(p: ModelParams) -> float:
-    """The paper's small-tilt approximation 2 kb / (k a0^2)."""
-    return p.bending_ratio
+    """The paper's small-tilt approximation 2 kb / (k a0^2); NaN where the exact equation
+    has no root (2 kb / (k a0^2) >= 1/4: no buckling, so nothing to approximate)."""
+    q = p.bending_ratio
+    return q if q < 0.25 else math.nan
 
 
 def branch(p: ModelParams, theta):
@@ -79,14 +90,26 @@ def tilt_at(p: ModelParams, delta) -> np.ndarray:
     return out
 
 
-def delta_c(p: ModelParams) -> float:
-    """Exact onset of self-contact: the branch's compression at theta = theta_c."""
+def contact_compression(p: ModelParams) -> float:
+    """The buckled branch's compression at theta = theta_c, wherever it lies (NaN without a
+    branch there or without buckling); :func:`delta_c` is this where it is an onset."""
+    if not math.isfinite(delta_b(p)):
+        return math.nan
     return float(branch(p, p.theta_c)[0])
 
 
+def delta_c(p: ModelParams) -> float:
+    """Exact onset of self-contact: the branch's compression at theta = theta_c; NaN
+    without buckling, without a branch at contact, or at or beyond :data:`ONSET_LIMIT`."""
+    d = contact_compression(p)
+    return d if d < ONSET_LIMIT else math.nan
+
+
 def delta_c_formula(p: ModelParams) -> float:
-    """The paper's approximation (1 - cos theta_c) + delta_b."""
-    return 1.0 - math.cos(p.theta_c) + delta_b_formula(p)
+    """The paper's approximation (1 - cos theta_c) + delta_b; NaN where it has no meaning
+    (no buckling, or a value at or beyond :data:`ONSET_LIMIT`)."""
+    d = 1.0 - math.cos(p.theta_c) + delta_b_formula(p)
+    return d if d < ONSET_LIMIT else math.nan
 
 
 def twist_coefficient_formula(p: ModelParams) -> float:

@@ -204,9 +204,16 @@ def _check_budget(time_budget_s, l: int) -> float:
     return float(time_budget_s)
 
 
+def buckling_end(db: float, dc: float) -> float:
+    """Where the buckling regime delta_b .. ends: at the self-contact onset, or without one
+    at :data:`chain.ONSET_LIMIT`, the end of the compressions the model covers."""
+    return dc if math.isfinite(dc) else (chain.ONSET_LIMIT if math.isfinite(db) else math.nan)
+
+
 def _stiffness_grid(db: float, dc: float) -> tuple[np.ndarray, np.ndarray]:
     """The clamped compressions the buckling and self-contact slopes are fitted over."""
-    buck = np.linspace(db, dc, 30)[1:-1] if np.isfinite([db, dc]).all() and dc > db else []
+    end = buckling_end(db, dc)
+    buck = np.linspace(db, end, 30)[1:-1] if math.isfinite(end) and end > db else []
     contact = np.linspace(dc, dc + 0.05, 6)[1:] if math.isfinite(dc) else []
     contact = np.asarray(contact, float)
     return np.asarray(buck, float), contact[contact < 0.95]
@@ -251,9 +258,7 @@ def _stiffness(p: ModelParams, db: float, dc: float, states=None) -> tuple[dict,
         buckling = slope(
             idx < len(buck),
             "buckling",
-            f"no buckling regime: delta_c = {dc:.4g} does not exceed delta_b = {db:.4g}"
-            if math.isfinite(dc)
-            else "no buckling regime to fit: the buckled branch has no contact onset",
+            f"no buckling regime: delta_c = {dc:.4g} does not exceed delta_b = {db:.4g}",
         )
         self_contact = slope(
             idx >= len(buck),
@@ -262,7 +267,7 @@ def _stiffness(p: ModelParams, db: float, dc: float, states=None) -> tuple[dict,
             + (
                 f"delta_c = {dc:.4g} leaves no room below full compression"
                 if math.isfinite(dc)
-                else "the buckled branch does not reach contact"
+                else f"the beams reach no contact below delta = {chain.ONSET_LIMIT:g}"
             ),
         )
     stiff = {
@@ -286,12 +291,37 @@ def _onset_reasons(p: ModelParams, db: float, dc: float) -> dict:
             f"no self-contact: the column never buckles (2 k_b/(k a0^2) = {q:.3g} >= 1/4), so "
             f"its beams never tilt to theta_c = {p.theta_c:.3g} rad"
         )
+        out["delta_b_formula"] = (
+            f"the paper's formula approximates the root of delta (1 - delta) = "
+            f"2 k_b/(k a0^2) = {q:.3g}, which has none below 1/2"
+        )
     elif not math.isfinite(dc):
-        out["delta_c"] = (
-            f"buckles at delta_b = {db:.4g}, but does not reach contact (theta_c = "
-            f"{p.theta_c:.3g} rad) on its branch: the branch has no equilibrium there"
+        out["delta_c"] = contact_reason(p.theta_c, db, chain.contact_compression(p))
+    if "delta_c" in out or not math.isfinite(chain.delta_c_formula(p)):
+        out["delta_c_formula"] = (
+            f"the paper's formula (1 - cos theta_c) + 2 k_b/(k a0^2) gives "
+            f"{1.0 - math.cos(p.theta_c) + q:.3g}, at or beyond delta = "
+            f"{chain.ONSET_LIMIT:g} where the model places no onset"
+            if "delta_c" not in out or math.isfinite(db)
+            else "no buckling, so no self-contact to approximate"
         )
     return out
+
+
+def contact_reason(theta_c: float, db: float, at: float) -> str:
+    """Why a column that buckles at ``db`` has no self-contact onset: its branch reaches
+    theta_c only at ``at``, at or beyond :data:`chain.ONSET_LIMIT` (or never: NaN)."""
+    tilt = f"theta_c = {theta_c:.4g} rad ({math.degrees(theta_c):.1f} degrees)"
+    if math.isfinite(at):
+        return (
+            f"no self-contact below delta = {chain.ONSET_LIMIT:g}: it buckles at delta_b = "
+            f"{db:.4g}, but its beams reach contact, {tilt}, only at delta = {at:.3g} on the "
+            "buckled branch, where the model places no onset"
+        )
+    return (
+        f"no self-contact: it buckles at delta_b = {db:.4g}, but the buckled branch has no "
+        f"equilibrium at contact ({tilt})"
+    )
 
 
 def predict(
@@ -315,9 +345,10 @@ def predict(
     budget_s = _check_budget(time_budget_s, p.l)
     with time_budget(budget_s) as budget:
         db, dc = chain.delta_b(p), chain.delta_c(p)
-        if math.isfinite(db) and math.isfinite(dc) and dc > db:
-            comp = compression(p, np.linspace(db, dc, 40)[1:-1], clamped=False)
-            A = twist_fit(p, comp, dc)
+        end = buckling_end(db, dc)
+        if math.isfinite(end) and end > db:
+            comp = compression(p, np.linspace(db, end, 40)[1:-1], clamped=False)
+            A = twist_fit(p, comp, end)
         else:
             comp, A = None, math.nan
         # the sweep's clamped starts and the stiffness fits' clamped compressions: one solve
@@ -479,22 +510,28 @@ def _screen_source(p: ModelParams) -> dict:
 
 def closed_forms(k, kb, kc, a0, theta_c, h0, R, n, J, Y, phi_max: float = PHI_FIT_MAX) -> dict:
     """The screen's closed forms on arrays of constants (SI): ``q`` = 2 k_b/(k a0^2),
-    ``delta_b`` (NaN: never buckles), ``delta_c`` (NaN without buckling or a branch at
-    contact), ``delta_plus`` and ``delta_end`` (the buckled branch at theta_c -+ gamma_max),
+    ``delta_b`` (NaN: never buckles), ``delta_c`` (NaN without buckling, without a branch
+    at contact or at or beyond :data:`chain.ONSET_LIMIT`), ``contact_compression`` (the
+    branch at theta_c wherever it lies), ``delta_plus`` and ``delta_end`` (the buckled
+    branch at theta_c -+ gamma_max; ``delta_plus`` inf where it lies beyond the limit),
     ``gamma_max`` = phi_max R / h0, and ``lim_a``, ``lim_b`` of the straight column's exact
     limit G_n / Y = a / (1 - delta) - b. Shared by :func:`screen` and :mod:`metagen.batch`."""
     tc = theta_c
     q = 2.0 * kb / (k * a0 * a0)
     with np.errstate(all="ignore"):  # no branch (NaN) is a case of its own
         db = np.where(q < 0.25, 0.5 * (1.0 - np.sqrt(np.maximum(1.0 - 4.0 * q, 0.0))), np.nan)
-        dc = np.where(np.isfinite(db), _branch_delta(k, kb, kc, a0, tc, tc), np.nan)
+        at_contact = np.where(np.isfinite(db), _branch_delta(k, kb, kc, a0, tc, tc), np.nan)
+        dc = np.where(at_contact < chain.ONSET_LIMIT, at_contact, np.nan)
         g = phi_max * R / h0
         d_plus = _branch_delta(k, kb, kc, a0, tc, np.maximum(tc - g, 1e-9))
+        # a + window that would open only beyond the onset limit does not open at all
+        d_plus = np.where(d_plus >= chain.ONSET_LIMIT, np.inf, d_plus)
         d_end = _branch_delta(k, kb, kc, a0, tc, np.minimum(tc + g, 0.5 * math.pi - 1e-9))
     return {
         "q": q,
         "delta_b": db,
         "delta_c": dc,
+        "contact_compression": at_contact,
         "delta_plus": d_plus,
         "delta_end": d_end,
         "gamma_max": g,
@@ -543,18 +580,23 @@ def screen(params: list[ModelParams], phi_max: float = PHI_FIT_MAX) -> list[dict
             )
         else:
             b_i = float(db[i])
-            lo = max(float(d_plus[i]), b_i) if math.isfinite(d_plus[i]) else b_i
+            lo = max(float(d_plus[i]), b_i) if not math.isnan(d_plus[i]) else b_i
             end = float(d_end[i]) if math.isfinite(d_end[i]) else None
-            if end is None:
+            if math.isinf(lo):
+                notes.append(
+                    "G_n stays ~0 once buckled: no beam reaches contact below delta = "
+                    f"{chain.ONSET_LIMIT:g}, even tilted by the shear"
+                )
+            elif end is None:
                 notes.append(
                     "the + window is open-ended: the buckled branch has no equilibrium at "
                     f"theta_c + gamma_max = {tc[i] + g[i]:.3g} rad"
                 )
             windows = _straight_windows(lim_a[i], lim_b[i], 0.0, b_i)
-            windows.append({"from": b_i, "to": lo, "G_n_sign": "0"})
-            if end is None:
+            windows.append({"from": b_i, "to": None if math.isinf(lo) else lo, "G_n_sign": "0"})
+            if end is None and not math.isinf(lo):
                 windows.append({"from": lo, "to": None, "G_n_sign": "+"})
-            else:
+            elif not math.isinf(lo):
                 windows.append({"from": lo, "to": max(end, lo), "G_n_sign": "+"})
                 windows.append({"from": max(end, lo), "to": None, "G_n_sign": "0"})
             regimes = _joined(w for w in windows if w["to"] is None or w["to"] > w["from"])
