@@ -9,7 +9,7 @@ for MAPPING_ERROR.
 import csv
 import sys
 
-from metagen.mapping_fit import fit
+from metagen.search.mapping_fit import fit
 
 
 def rows(path: str) -> list[dict]:

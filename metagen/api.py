@@ -14,7 +14,7 @@ import numpy as np
 
 from .design import FORM2_ELASTIC, Design, PrinterProfile, check_fits
 from .errors import MetagenError, ParameterError
-from .printability import MeshStats, Printability, assess, mesh_stats
+from .part.printability import MeshStats, Printability, assess, mesh_stats
 
 STRATEGY_NAMES = ("symmetric", "batch", "naive")
 
@@ -95,8 +95,8 @@ def build(
     cell at 2, 16 and 17 layers: half pores left open, genus off); manifold3d 4 unions
     those coplanar faces soundly, and every strategy gives the right genus at 1-20 layers.
     """
-    from . import geometry
     from .io.meshfiles import as_trimesh
+    from .part import carve as geometry
 
     if strategy not in STRATEGY_NAMES:
         raise ParameterError("strategy", strategy, "one of " + ", ".join(STRATEGY_NAMES))

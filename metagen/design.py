@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field, fields
 from functools import cached_property
 
 from .errors import ParameterError
-from .shape import Ligaments, bracket_min, hinge_gaps, ligaments_at, void_volume
+from .part.contour import Ligaments, bracket_min, hinge_gaps, ligaments_at, void_volume
 
 MAX_LAYERS = 500  # bounded memory: ~10^7 triangles at the tolerance floor
 MAX_PORES = 64

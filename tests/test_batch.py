@@ -4,12 +4,12 @@ screen) to round-off, on hundreds of random candidates."""
 import numpy as np
 import pytest
 
-from metagen.batch import evaluate, gn_sign_at
 from metagen.design import Design, PrinterProfile
 from metagen.errors import ParameterError
 from metagen.model import params_from_design
 from metagen.model.predict import screen_designs
-from metagen.printability import ligament_findings
+from metagen.part.printability import ligament_findings
+from metagen.search.screen import evaluate, gn_sign_at
 
 N = 240
 

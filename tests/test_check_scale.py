@@ -13,13 +13,12 @@ import trimesh
 from metagen.design import FORM2_ELASTIC
 from metagen.errors import ParameterError
 from metagen.io.meshfiles import load_mesh
-from metagen.printability import (
+from metagen.part.printability import check_file, mesh_stats
+from metagen.part.walls import (
     CheckLimits,
     MeshTooLargeError,
     _barycentric_points,
     _exit_distance,
-    check_file,
-    mesh_stats,
     thinnest_wall,
 )
 

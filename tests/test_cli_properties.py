@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from metagen.cli import app
-from metagen.printability import mesh_stats
+from metagen.part.printability import mesh_stats
 
 runner = CliRunner()
 HANG_S = 60.0  # far beyond any answer; a call this slow is a hang, not a slow answer

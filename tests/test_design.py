@@ -6,7 +6,7 @@ import pytest
 
 from metagen.design import FORM2_ELASTIC, Design, check_fits
 from metagen.errors import ParameterError
-from metagen.shape import _min_distance, bracket_min, s_of_u, surface_points
+from metagen.part.contour import _min_distance, bracket_min, s_of_u, surface_points
 
 
 def test_paper_derived_quantities(paper):

@@ -70,7 +70,8 @@ def test_fe_imports_neither_geometry_nor_model():
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom):
                 mod = "." * node.level + (node.module or "")
-                assert not mod.startswith(("..geometry", "..model", "metagen.geometry")), path
+                carving = ("..part.carve", "..part.measure", "metagen.part.carve")
+                assert not mod.startswith((*carving, "..model")), path
                 assert not mod.startswith("metagen.model"), path
 
 

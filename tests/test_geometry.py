@@ -6,8 +6,8 @@ import pytest
 from exact import part_volume
 
 from metagen.design import Design
-from metagen.geometry import STRATEGIES, build_part, cylinder_segments, pore_polygon
-from metagen.shape import contour_xy, sample_contour
+from metagen.part.carve import STRATEGIES, build_part, cylinder_segments, pore_polygon
+from metagen.part.contour import contour_xy, sample_contour
 
 
 def test_default_part_invariants(paper, paper_build):

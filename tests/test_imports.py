@@ -1,5 +1,9 @@
-"""The rooms' doors are one-way: geometry and model never import each other, only the CLI
-imports typer, only io writes files, the design imports no heavy package."""
+"""The rooms' doors are one-way. The package reads as the pipeline: the design record, the
+part (contour, carving, printability), the two tiers that predict (the spring model, the FE
+tier) and the joint that picks between them (calibration), io, then what runs on top (the
+search, the virtual rheometer), the API, the benchmarks and the CLI. A room imports only the
+rooms before it in that order, never one beside it (geometry and model never meet; the model
+and the FE tier never meet); only the CLI imports typer, only io writes files."""
 
 import ast
 from pathlib import Path
@@ -8,81 +12,111 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "metagen"
 
+# room -> the rooms it may import (besides itself); a room is a module or a package
+ALLOWED = {
+    "errors": set(),
+    "part.contour": set(),  # the contour's mathematics: everything may use it
+    "design": {"errors", "part.contour"},
+    "part": {"errors", "part.contour", "design"},
+    "model": {"errors", "part.contour", "design"},
+    "fe": {"errors", "part.contour", "design"},
+    "calibration": {"errors", "part.contour", "design", "model", "fe"},
+    "io": {"errors", "part.contour", "design", "part", "model", "fe"},
+    "search": {"errors", "part.contour", "design", "part", "model", "fe", "calibration", "io"},
+    "rheometer": {"errors", "part.contour", "design", "part", "model", "fe", "calibration", "io"},
+}
+UPPER = {"api", "bench", "cli", ""}  # may import anything before them (the package root too)
+# packages a room must not load (the heavy ones, where the room has no use for them)
+EXTERNAL = {
+    "design": ("trimesh", "manifold3d", "scipy", "matplotlib"),
+    "part.contour": ("trimesh", "manifold3d", "scipy", "matplotlib"),
+    "part": ("matplotlib",),
+    "model": ("trimesh", "manifold3d", "matplotlib"),
+    "fe": ("trimesh", "manifold3d", "matplotlib"),
+    "calibration": ("trimesh", "manifold3d", "matplotlib"),
+    "search": ("trimesh", "manifold3d", "matplotlib"),
+}
+# within the part: the kernel's side (carve, measure) builds solids with manifold3d alone;
+# printability judges the mesh as written (trimesh, scipy), never the kernel's solid
+WITHIN_PART = {
+    "carve.py": ("trimesh", "scipy"),
+    "measure.py": ("trimesh", "scipy"),
+    "printability.py": ("manifold3d", "metagen.part.carve", "metagen.part.measure"),
+}
+
+
+def module_of(path: Path) -> list[str]:
+    parts = ["metagen", *path.relative_to(PKG).with_suffix("").parts]
+    return parts[:-1] if parts[-1] == "__init__" else parts
+
 
 def imports_of(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text())
+    """Every module the file imports, absolute (``from . import x`` gives the module x)."""
+    parts = module_of(path)
+    pkg = parts if path.name == "__init__.py" else parts[:-1]
     found = set()
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom):
-            base = "." * node.level + (node.module or "")
-            found.add(base)
-            found |= {f"{base}.{a.name}" for a in node.names}
+            base = pkg[: len(pkg) - node.level + 1] if node.level else []
+            mod = ".".join(base + ([node.module] if node.module else []))
+            found.add(mod)
+            found |= {f"{mod}.{a.name}" for a in node.names}
     return found
 
 
-def files(room: str):
-    p = PKG / room
-    return [p] if p.suffix == ".py" else sorted(p.rglob("*.py"))
+def room_of(module: str) -> str | None:
+    """The room of a metagen module ('' the package root), None outside metagen."""
+    parts = module.split(".")
+    if parts[0] != "metagen":
+        return None
+    if len(parts) == 1:
+        return ""
+    if parts[1:3] == ["part", "contour"]:
+        return "part.contour"
+    return parts[1]
 
 
-FORBIDDEN = {
-    "design.py": (
-        "trimesh",
-        "manifold3d",
-        "scipy",
-        "matplotlib",
-        "typer",
-        ".geometry",
-        ".model",
-        ".io",
-    ),
-    "shape.py": ("trimesh", "manifold3d", "scipy", "matplotlib", "typer", ".design"),
-    "geometry": ("trimesh", "scipy", "matplotlib", "typer", "..model", "..io", "..cli"),
-    "model": ("trimesh", "manifold3d", "matplotlib", "typer", "..geometry", "..io", "..cli"),
-    "io": ("typer", "..cli"),
-    "printability.py": ("typer", "manifold3d", ".geometry", ".model"),
-    "api.py": ("typer", ".cli"),
-    "fe": (
-        "trimesh",
-        "manifold3d",
-        "matplotlib",
-        "typer",
-        "..geometry",
-        "..model",
-        "..io",
-        "..cli",
-    ),
-    "calibration.py": ("typer", ".cli", ".geometry", ".io"),
-    # the cheap tier on arrays and the search on top: no mesh, no files, no FE
-    "batch.py": ("typer", "trimesh", "manifold3d", "matplotlib", ".cli", ".geometry", ".io", ".fe"),
-    "inverse.py": (
-        "typer",
-        "trimesh",
-        "manifold3d",
-        "matplotlib",
-        ".cli",
-        ".geometry",
-        ".io",
-        ".fe",
-    ),
-    "mapping_fit.py": ("typer", ".cli", ".geometry", ".io", ".fe"),
-}
+def _is_module(module: str) -> bool:
+    p = PKG.parent.joinpath(*module.split("."))
+    return p.with_suffix(".py").exists() or (p / "__init__.py").exists()
+
+
+def sources():
+    return sorted(PKG.rglob("*.py"))
+
+
+@pytest.mark.parametrize("path", sources(), ids=lambda p: str(p.relative_to(PKG)))
+def test_one_way_doors(path):
+    me = room_of(".".join(module_of(path)))
+    for imp in imports_of(path):
+        if room_of(imp) is None:
+            bad = EXTERNAL.get(me, ())
+            assert imp.split(".")[0] not in bad, f"{path.name} imports {imp}"
+            continue
+        if not _is_module(imp):  # a name imported from a module, seen as that module
+            continue
+        them = room_of(imp)
+        if them in (me, "") or me in UPPER:  # the root holds only the version
+            continue
+        assert them in ALLOWED[me], f"{path.name} ({me}) imports {imp} ({them})"
+    if me == "part":
+        for imp in imports_of(path):
+            assert not imp.startswith(WITHIN_PART.get(path.name, ())), f"{path.name}: {imp}"
+
+
+def test_the_rooms_are_the_pipeline():
+    rooms = {p.name for p in PKG.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    assert rooms == {"part", "model", "fe", "search", "rheometer", "io", "bench", "cli"}
+    for path in sources():
+        assert room_of(".".join(module_of(path))) in set(ALLOWED) | UPPER, path
 
 
 def test_cli_is_a_package_with_a_module_per_command_family():
     names = {p.stem for p in (PKG / "cli").glob("*.py")}
     assert {"__init__", "common", "build", "predict", "check", "bench"} <= names
     assert not (PKG / "cli.py").exists()
-
-
-@pytest.mark.parametrize("room", sorted(FORBIDDEN))
-def test_one_way_doors(room):
-    for path in files(room):
-        for imp in imports_of(path):
-            for bad in FORBIDDEN[room]:
-                assert not (imp == bad or imp.startswith(bad + ".")), f"{path.name} imports {imp}"
 
 
 def _in_cli(path: Path) -> bool:

@@ -121,8 +121,8 @@ def test_out_that_cannot_be_created_or_written(tmp_path):
 
 
 def test_a_kernel_failure_exits_1(tmp_path, monkeypatch):
-    from metagen import geometry
     from metagen.errors import GeometryError
+    from metagen.part import carve as geometry
 
     def broken(design):
         raise GeometryError("the boolean kernel failed while carving the pores: test")

@@ -14,17 +14,11 @@ from typer.testing import CliRunner
 
 from metagen.cli import app
 from metagen.design import Design, PrinterProfile, check_fits
-from metagen.inverse import (
-    DEFAULT_BOUNDS,
-    Space,
-    search,
-    sign_target,
-    value_target,
-)
 from metagen.io.templates import load_template
 from metagen.model import params_from_design, predict
 from metagen.model.predict import ZERO_THRESHOLD
-from metagen.printability import ligament_findings
+from metagen.part.printability import ligament_findings
+from metagen.search.inverse import DEFAULT_BOUNDS, Space, search, sign_target, value_target
 
 runner = CliRunner()
 
@@ -274,6 +268,6 @@ def test_every_design_says_how_far_the_mapping_error_moves_its_onsets():
         lo, hi = band["delta_b"]
         assert lo < e["screen"]["delta_b"] < hi
         assert "median held-out error" in band["why"]
-    from metagen.inverse import mapping_band
+    from metagen.search.inverse import mapping_band
 
     assert mapping_band(Design())["delta_b"] is None  # the paper's constants: no mapping

@@ -12,11 +12,11 @@ import pytest
 import typer
 from typer.testing import CliRunner
 
-from metagen import design_map as M
 from metagen.cli.map import map_command
 from metagen.design import Design
 from metagen.errors import ParameterError
 from metagen.model.predict import screen_designs
+from metagen.search import maps as M
 
 # 9 x 9 grids holding the paper's a = -0.21, b = 0.28 as grid points (step 0.04)
 PAPER_GRID = dict(x_range=(-0.37, -0.05), y_range=(0.12, 0.44), nx=9, ny=9)

@@ -6,7 +6,6 @@ from pathlib import Path
 import pytest
 
 from metagen.design import Design
-from metagen.mapping_fit import fit
 from metagen.model import params_from_design, predict
 from metagen.model.params import (
     MAPPING_ERROR,
@@ -17,6 +16,7 @@ from metagen.model.params import (
     PAPER_R_MM,
     extrapolation,
 )
+from metagen.search.mapping_fit import fit
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 

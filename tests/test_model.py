@@ -10,7 +10,8 @@ from metagen.design import Design
 from metagen.errors import ParameterError
 from metagen.model import METHODS, ModelParams, chain, params_from_design, predict, solve
 from metagen.model import experiments as X
-from metagen.model.equilibrium import Loading, energy, newton
+from metagen.model.equilibrium import energy, newton
+from metagen.model.state import Loading
 
 
 @pytest.fixture(scope="module")

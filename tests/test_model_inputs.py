@@ -14,14 +14,15 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 import metagen.model.equilibrium as EQ
-from metagen import harness
 from metagen.design import Design
 from metagen.errors import ParameterError
 from metagen.model import ModelParams, chain, params_from_design, predict, solve
 from metagen.model import experiments as X
-from metagen.model.equilibrium import Loading, newton, reduced_min_eig
+from metagen.model.equilibrium import newton, reduced_min_eig
 from metagen.model.params import DIMENSIONLESS_LIMITS, MAX_MODEL_LAYERS, MODEL_LIMITS
 from metagen.model.predict import screen, screen_designs
+from metagen.model.state import Loading
+from metagen.rheometer import spring as harness
 
 PROPERTY = settings(
     max_examples=6,

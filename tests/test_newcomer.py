@@ -15,7 +15,7 @@ from metagen.api import build
 from metagen.cli import app
 from metagen.design import Design
 from metagen.errors import ParameterError
-from metagen.printability import mesh_stats
+from metagen.part.printability import mesh_stats
 
 runner = CliRunner()
 FAST = ("--no-png", "--format", "stl", "--tolerance", "0.1")

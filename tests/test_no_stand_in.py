@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from metagen.batch import evaluate, gn_sign_at
 from metagen.cli import app
 from metagen.design import Design
 from metagen.model import chain, params_from_design
 from metagen.model.predict import screen_designs
+from metagen.search.screen import evaluate, gn_sign_at
 
 ROUND = ["--a", 0, "--b", 0, "--c", 4.2]  # printable, buckles, no contact below 1/2
 runner = CliRunner()

@@ -13,13 +13,14 @@ from hypothesis import strategies as st
 
 from metagen.design import Design
 from metagen.errors import ParameterError
-from metagen.geometry import build_part
-from metagen.geometry.measure import hinge_ligaments
 from metagen.io.meshfiles import as_trimesh
 from metagen.model import ModelParams, chain, solve
-from metagen.model.equilibrium import Loading, energy, newton
-from metagen.printability import mesh_stats
-from metagen.shape import bracket_min
+from metagen.model.equilibrium import energy, newton
+from metagen.model.state import Loading
+from metagen.part.carve import build_part
+from metagen.part.contour import bracket_min
+from metagen.part.measure import hinge_ligaments
+from metagen.part.printability import mesh_stats
 
 SLOW = settings(suppress_health_check=[HealthCheck.too_slow], deadline=None)
 

@@ -14,11 +14,12 @@ import pytest
 
 from metagen.design import FORM2_ELASTIC, TOUCH_GAP_MM, Design, check_fits
 from metagen.errors import ParameterError
-from metagen.geometry import build_part
 from metagen.model import ModelParams, chain, predict, solve
 from metagen.model import experiments as X
-from metagen.model.equilibrium import Loading, energy, newton
+from metagen.model.equilibrium import energy, newton
 from metagen.model.predict import screen
+from metagen.model.state import Loading
+from metagen.part.carve import build_part
 
 P = ModelParams()
 

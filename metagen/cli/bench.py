@@ -40,7 +40,10 @@ def bench(
         import sys
         import time
 
-        from .. import bench as B
+        from ..bench import design as bench_design
+        from ..bench import fe as bench_fe
+        from ..bench import geometry as bench_geometry
+        from ..bench import model as bench_model
         from ..io import plots
         from ..io.atomic import write_into
         from ..io.report import csv_bytes, json_bytes
@@ -53,7 +56,9 @@ def bench(
 
         result, blobs = {}, {}
         if what in (BenchWhat.geometry, BenchWhat.all):
-            g = result["geometry"] = B.run_geometry(repeats=repeats, quick=quick, progress=progress)
+            g = result["geometry"] = bench_geometry.run_geometry(
+                repeats=repeats, quick=quick, progress=progress
+            )
             blobs["geometry_strategies.csv"] = csv_bytes(g["strategies"])
             blobs["geometry_scaling.csv"] = csv_bytes(g["scaling"])
             blobs["geometry_tolerance.csv"] = csv_bytes(g["points"])
@@ -61,33 +66,33 @@ def bench(
                 g["points"], g["printer_resolution_mm"], g["default_tolerance_mm"]
             )
         if what in (BenchWhat.model, BenchWhat.all):
-            m = result["model"] = B.run_model(quick=quick, progress=progress)
+            m = result["model"] = bench_model.run_model(quick=quick, progress=progress)
             blobs["model_methods.csv"] = csv_bytes(m["methods"])
             blobs["model_formulas.csv"] = csv_bytes(m["formulas"])
             blobs["model_pareto.png"] = plots.model_pareto_png(m)
         if what in (BenchWhat.fe, BenchWhat.all):
-            f = result["fe"] = B.run_fe(quick=quick, progress=progress)
+            f = result["fe"] = bench_fe.run_fe(quick=quick, progress=progress)
             blobs["fe_levels.csv"] = csv_bytes(f["rows"])
             blobs["fe_tradeoff.png"] = plots.fe_tradeoff_png(f["rows"], f["default_level"])
         if what in (BenchWhat.design, BenchWhat.all):
-            d = result["design"] = B.run_design(quick=quick, progress=progress)
+            d = result["design"] = bench_design.run_design(quick=quick, progress=progress)
             blobs["design_commands.csv"] = csv_bytes(d["commands"])
         if what == BenchWhat.fe_sweep:  # not part of all: minutes of FE
             n = 4 if quick else designs
-            rows = result["fe_sweep"] = B.fe_sweep(n=n, seed=seed, progress=progress)
+            rows = result["fe_sweep"] = bench_fe.fe_sweep(n=n, seed=seed, progress=progress)
             blobs["fe_sweep.csv"] = csv_bytes(rows)
         write_into(out, blobs)
         if json_out:
             C.echo(json_bytes(result).decode(), nl=False)
         else:
             if "geometry" in result:
-                C.echo(B.format_geometry(result["geometry"]))
+                C.echo(bench_geometry.format_geometry(result["geometry"]))
             if "model" in result:
-                C.echo(B.format_model(result["model"]))
+                C.echo(bench_model.format_model(result["model"]))
             if "fe" in result:
-                C.echo(B.format_fe(result["fe"]))
+                C.echo(bench_fe.format_fe(result["fe"]))
             if "design" in result:
-                C.echo(B.format_design(result["design"]))
+                C.echo(bench_design.format_design(result["design"]))
             if "fe_sweep" in result:
                 C.echo(f"FE sweep: {len(result['fe_sweep'])} designs, one row each")
             C.echo(f"tables and charts in {out}")

@@ -23,7 +23,7 @@ def check(
         from ..errors import ParameterError
         from ..io.meshfiles import load_mesh
         from ..io.templates import load_printer
-        from ..printability import check_file
+        from ..part.printability import check_file
 
         profile = load_printer(printer)
         if not file.is_file():

@@ -1,5 +1,5 @@
 """``metagen design``: inverse design, from target onsets and Poynting signs to printable
-designs (the search itself is :func:`metagen.inverse.search`)."""
+designs (the search itself is :func:`metagen.search.inverse.search`)."""
 
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ FIELD_FLAGS = {
 
 def _bounds(text: str | None, free: tuple[str, ...]) -> dict:
     from ..errors import ParameterError
-    from ..inverse import DEFAULT_BOUNDS, INTEGER
+    from ..search.inverse import DEFAULT_BOUNDS, INTEGER
 
     bounds = dict(DEFAULT_BOUNDS)
     if not text:
@@ -55,7 +55,7 @@ def _bounds(text: str | None, free: tuple[str, ...]) -> dict:
 
 def _free(text: str, opts: dict) -> tuple[str, ...]:
     from ..errors import ParameterError
-    from ..inverse import FREE_NAMES
+    from ..search.inverse import FREE_NAMES
 
     names = tuple(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
     if not names:
@@ -263,7 +263,14 @@ def design(
     does, 2 for targets that are invalid in themselves."""
     with C.guard("searching designs", opts):
         from ..errors import ParameterError
-        from ..inverse import Space, check_targets, search, sign_target, value_target, window_target
+        from ..search.inverse import (
+            Space,
+            check_targets,
+            search,
+            sign_target,
+            value_target,
+            window_target,
+        )
 
         targets = []
         for kind, flag, text in (

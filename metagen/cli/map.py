@@ -120,8 +120,8 @@ def _summary_rows(s: dict, grid, info: dict) -> list[tuple[str, str]]:
 
 def _sweep(tasks, fn, scheduler, progress, *, csv_path, **kw):
     """The dask engine's sweep; an interruption says what it left and how to go on."""
-    from .. import design_map as M
     from ..errors import ParameterError
+    from ..search import maps as M
 
     try:
         return M.run_sweep(tasks, fn, csv_path, scheduler, progress, **kw)
@@ -223,10 +223,10 @@ def map_command(
     }
     t_start = time.perf_counter()
     with C.guard("mapping the design space", opts):
-        from .. import design_map as M
         from ..errors import ParameterError
         from ..io.atomic import write_bytes, write_into
         from ..io.templates import load_printer
+        from ..search import maps as M
 
         if not (math.isfinite(delta) and 0.0 <= delta < 1.0):
             raise ParameterError("--delta", delta, "a compression strain in [0, 1)")
@@ -296,7 +296,14 @@ def map_command(
         from ..io.map_plot import map_png
 
         label = f"FE map (fe-anchored, {mesh.value} mesh)" if fe else "screen map"
-        png = map_png(grid, A, delta=delta, printer_name=profile.name, label=label)
+        png = map_png(
+            grid,
+            A,
+            delta=delta,
+            paper_xy=M.paper_point(grid),
+            printer_name=profile.name,
+            label=label,
+        )
         seconds["picture"] = time.perf_counter() - t0
         files = [str(Path(out) / "map.csv"), str(Path(out) / "map.png")]
         if use_dask or fe:

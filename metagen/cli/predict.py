@@ -136,7 +136,7 @@ def test_harness(
     """Run the paper's rheometer experiments on the model: CSV and PNG into OUT/NAME/."""
     delta, method = opts["delta"], opts["method"]
     with C.guard("running the virtual experiments", opts):
-        from .. import harness
+        from ..rheometer import spring as harness
 
         resolved = C.resolve(opts)
         name = name or resolved.meta.get("name", "part")

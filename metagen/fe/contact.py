@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..design import Design
-from ..shape import surface_points
+from ..part.contour import surface_points
 from .errors import FEError
 
 

@@ -1,6 +1,6 @@
 """The design's solid in gmsh's OpenCASCADE kernel and its second-order tetrahedral mesh.
 
-The part is built the way :mod:`metagen.geometry.carve` builds it for the printer, but from the
+The part is built the way :mod:`metagen.part.carve` builds it for the printer, but from the
 exact contour: each void is the cone from the axis point at its row's height through the pore
 contour drawn in the plane tangent to the outer surface, made here as the ruled solid between
 two homothetic closed splines through the contour (one beyond the outer wall, one inside the
@@ -30,7 +30,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..design import OUTER_TRIM_MM, Design
-from ..shape import contour_xy, curvature, s_of_u, sample_contour
+from ..part.contour import contour_xy, curvature, s_of_u, sample_contour
 from .errors import MeshingError
 
 _GMSH_LOCK = threading.Lock()  # gmsh is one global state per process

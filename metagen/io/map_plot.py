@@ -4,24 +4,30 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..design_map import Grid, paper_point
-
 STAIRS_MAX_CELLS = 250_000  # the picture's region edges follow the cells up to this many
 
 
 def map_png(
-    grid: Grid, A: dict, *, delta: float, printer_name: str = "", label: str = "screen map"
+    grid,
+    A: dict,
+    *,
+    delta: float,
+    paper_xy: tuple[float, float] | None = None,
+    printer_name: str = "",
+    label: str = "screen map",
 ) -> bytes:
     """Three panels over the grid: delta_b, delta_c and the sign of G_n at ``delta``; invalid
     designs grey, the printable region's edge a black line and the mapping's fitted range
-    a dashed one on every panel, the paper's design a star where the plane holds it. ``A``:
-    the map's :func:`arrays`."""
+    a dashed one on every panel, the paper's design a star at ``paper_xy`` where the plane
+    holds it. ``grid``: the map's :class:`~metagen.search.maps.Grid` (its axes' names and
+    values); ``A``: its :func:`~metagen.search.maps.arrays`. (io draws what the search
+    computed, and imports none of it.)"""
     from matplotlib import rc_context
 
     from .plots import STYLE, _png
 
     with rc_context({**STYLE, "axes.grid": False, "hatch.color": "0.55"}):
-        return _png(_map_figure(grid, A, delta, printer_name, label))
+        return _png(_map_figure(grid, A, delta, paper_xy, printer_name, label))
 
 
 def _edges(v: np.ndarray) -> np.ndarray:
@@ -52,7 +58,7 @@ def _label(axis: str) -> str:
     return words[axis]
 
 
-def _map_figure(grid: Grid, A: dict, delta: float, printer_name: str, label: str):
+def _map_figure(grid, A: dict, delta: float, pp, printer_name: str, label: str):
     from matplotlib import colormaps
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.lines import Line2D
@@ -68,7 +74,6 @@ def _map_figure(grid: Grid, A: dict, delta: float, printer_name: str, label: str
     valid = A["valid"]
     state = np.where(valid, 0, 1)  # 0 drawn by the panel's own values, 1 invalid
     backdrop = ListedColormap([blank, grey])
-    pp = paper_point(grid)
     draw_extrap = (valid & A["extrapolation"]).any() and (valid & ~A["extrapolation"]).any()
 
     def cells(ax, z, **kw):  # the grid is uniform: an image is a mesh, at a fraction the cost

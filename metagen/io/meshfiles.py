@@ -68,7 +68,7 @@ def load_mesh(path, *, merge: bool = True, max_triangles: int | None = None):
     that runs out of memory, raises ``MeshTooLargeError``.
     """
     from ..errors import ParameterError
-    from ..printability import DEFAULT_LIMITS, MeshTooLargeError
+    from ..part.walls import DEFAULT_LIMITS, MeshTooLargeError
 
     limit = DEFAULT_LIMITS.triangles if max_triangles is None else int(max_triangles)
     name = str(path)

@@ -2,7 +2,7 @@
 CSV (the only place a sweep writes): the file holds whole tasks only, so an interrupted sweep
 resumes where it stopped. Also the CSV cells such sweeps write (never 'nan').
 
-Used by :mod:`metagen.design_map` for maps; any picklable per-task function will do (an FE
+Used by :mod:`metagen.search.maps` for maps; any picklable per-task function will do (an FE
 calibration a point, say). A script that starts the local cluster needs the
 ``if __name__ == "__main__":`` guard (its workers are spawned processes).
 """

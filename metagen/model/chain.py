@@ -23,8 +23,9 @@ import math
 
 import numpy as np
 
-from .equilibrium import Loading, State, contact, newton
+from .equilibrium import contact, newton
 from .params import ModelParams
+from .state import Loading, State
 
 ONSET_LIMIT = 0.5
 """The largest compression at which the model places an onset. The buckling equation

@@ -14,17 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .budget import out_of_time
 from .chain import delta_b, uniform_state
-from .equilibrium import (
-    Loading,
-    State,
-    _kkt_system,
-    lengths,
-    newton,
-    out_of_time,
-)
+from .equilibrium import _kkt_system, lengths, newton
 from .params import ModelParams
 from .solve import continue_from, solve
+from .state import Loading, State
 
 PHI_FIT_MAX = 0.2  # rad: the paper fits below this torsion
 LOAD_RTOL = 1e-8  # fixed load: relative force error at which the gap counts as found

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..design import Design
 from ..errors import ParameterError
-from ..shape import curvature, hinge_gaps, lobe_tip, s_of_u
+from ..part.contour import curvature, hinge_gaps, lobe_tip, s_of_u
 
 MM = 1e-3
 MAX_MODEL_LAYERS = 200  # beams per column the model is solved and tested for (0.15 s at 200)
@@ -239,7 +239,7 @@ def compliance_rows(a, b, c, pores, r_outer, r_inner, pitch_z) -> np.ndarray:
     """The beams' axial compliance (:func:`_axial_compliance`) of N designs. The sampling
     grid depends on the pore count, the radii and the pitch only, so candidates sharing those
     share its angles and cosines, and each costs a few multiply-adds a grid point (the
-    operations of :func:`metagen.shape.s_of_u`)."""
+    operations of :func:`metagen.part.contour.s_of_u`)."""
     out = np.empty(len(a))
     key = np.stack([pores, r_outer, r_inner, pitch_z], axis=1)
     groups, inverse = np.unique(key, axis=0, return_inverse=True)
@@ -393,7 +393,7 @@ def mapping_features(design: Design) -> dict[str, float]:
 
 def mapped_ratios(features: dict) -> dict:
     """Each mapped constant over the paper's, from :func:`mapping_features` (floats, or
-    arrays of them for :mod:`metagen.batch`)."""
+    arrays of them for :mod:`metagen.search.screen`)."""
     return {
         name: np.exp(sum(beta * features[x] for x, beta in law.items()))
         for name, law in MAPPING_LAWS.items()

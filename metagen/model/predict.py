@@ -15,10 +15,11 @@ import numpy as np
 
 from ..errors import ParameterError
 from . import chain
-from .equilibrium import Loading, time_budget
+from .budget import time_budget
 from .experiments import PHI_FIT_MAX, compression, exact_limits, fixed_gap_torsion, twist_fit
 from .params import ModelParams
 from .solve import check_method, solve
+from .state import Loading
 
 ZERO_THRESHOLD = 0.005  # |G_n| / Y below this counts as "0" (~1% of the paper design's peak)
 DEFAULT_DELTAS = np.round(np.linspace(0.0, 0.25, 51), 10)
@@ -515,7 +516,8 @@ def closed_forms(k, kb, kc, a0, theta_c, h0, R, n, J, Y, phi_max: float = PHI_FI
     branch at theta_c wherever it lies), ``delta_plus`` and ``delta_end`` (the buckled
     branch at theta_c -+ gamma_max; ``delta_plus`` inf where it lies beyond the limit),
     ``gamma_max`` = phi_max R / h0, and ``lim_a``, ``lim_b`` of the straight column's exact
-    limit G_n / Y = a / (1 - delta) - b. Shared by :func:`screen` and :mod:`metagen.batch`."""
+    limit G_n / Y = a / (1 - delta) - b. Shared by :func:`screen` and
+    :mod:`metagen.search.screen`."""
     tc = theta_c
     q = 2.0 * kb / (k * a0 * a0)
     with np.errstate(all="ignore"):  # no branch (NaN) is a case of its own

@@ -22,25 +22,22 @@ import math
 import numpy as np
 
 from ..errors import ParameterError
+from .budget import out_of_time
 from .chain import global_minimum
 from .equilibrium import (
     DENSE_UP_TO,
     MARGINAL,
-    SCALAR_UP_TO,
-    Loading,
-    State,
     _kkt,
     _kkt_terms,
-    _reduced_gap_scalar,
     energy,
     lengths,
     newton,
-    out_of_time,
-    reduced_energy,
     reduced_min_eig,
     residual_scales,
     scaled_residual,
 )
+from .reduced import SCALAR_UP_TO, _reduced_gap_scalar, reduced_energy
+from .state import Loading, State
 
 METHODS = ("chain", "newton", "lbfgs", "nelder-mead")
 

@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from .design import Design
-from .model.params import MAPPING_LAWS, mapping_features
+from ..design import Design
+from ..model.params import MAPPING_LAWS, mapping_features
 
 # The paper's design through the FE tier at the default mesh (``metagen calibrate --json``):
 # the denominators of the anchored targets.

@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from ..design import Design
-from ..shape import _ds, s_of_u
+from .contour import _ds, s_of_u
 
 
 def _samples(tri: np.ndarray) -> np.ndarray:

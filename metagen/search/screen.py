@@ -16,7 +16,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from .design import (
+from ..design import (
     MAX_LAYERS,
     MAX_PORES,
     MIN_FEATURE_MM,
@@ -24,8 +24,8 @@ from .design import (
     TOUCH_GAP_MM,
     PrinterProfile,
 )
-from .model.experiments import PHI_FIT_MAX
-from .model.params import (
+from ..model.experiments import PHI_FIT_MAX
+from ..model.params import (
     CALIBRATION_TOLERANCE,
     DIMENSIONLESS_LIMITS,
     MAPPING_FIT_RANGE,
@@ -40,8 +40,8 @@ from .model.params import (
     mapped_ratios,
     notch_measure,
 )
-from .model.predict import ZERO_THRESHOLD, closed_forms
-from .shape import s_of_u
+from ..model.predict import ZERO_THRESHOLD, closed_forms
+from ..part.contour import s_of_u
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,7 @@ class Batch:
 
 # --------------------------------------------------------------------------- geometry
 def _argmax_rows(f, lo: float, hi: float, n_rows: int, n: int = 257, rounds: int = 4):
-    """:func:`metagen.shape._argmax_at` for N functions at once: f maps an (N, m) array of u
+    """:func:`metagen.part.contour._argmax_at` for N functions at once: f maps an (N, m) array of u
     to (N, m) values; the same grid and refinement, so the same (maximum, where)."""
     u = np.broadcast_to(np.linspace(lo, hi, n), (n_rows, n))
     idx = np.arange(n_rows)
@@ -130,7 +130,8 @@ def _argmax_rows(f, lo: float, hi: float, n_rows: int, n: int = 257, rounds: int
 
 def _extents(a, b, c, r_outer):
     """max x of the contour (its half-width) and max y / sqrt(R^2 + x^2) (its half-height
-    per unit radius): what both hinge widths follow from (:func:`metagen.shape.hinge_gaps`)."""
+    per unit radius): what both hinge widths follow from
+    (:func:`metagen.part.contour.hinge_gaps`)."""
     A, B, C, R = (v[:, None] for v in (a, b, c, r_outer))
     x_max, tip = _argmax_rows(lambda u: s_of_u(u, A, B, C) * np.cos(u), 0.0, math.pi / 4.0, len(a))
 
@@ -147,7 +148,8 @@ def _hinges(x_max, z_rel_max, pores, r_outer, pitch_z, rho):
 
 
 def _s_min(a, b):
-    """min over u of s(u)/c (closed form in t = cos 4u, as :func:`metagen.shape.bracket_min`)."""
+    """min over u of s(u)/c (closed form in t = cos 4u, as
+    :func:`metagen.part.contour.bracket_min`)."""
 
     def f(t):
         return 1.0 - a - 2.0 * b + a * t + 2.0 * b * t * t

@@ -17,13 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ParameterError
-from .model import chain
-from .model import experiments as X
-from .model.equilibrium import time_budget
-from .model.params import ModelParams
-from .model.predict import DEFAULT_DELTAS, _check_budget, buckling_end
-from .model.solve import check_method
+from ..errors import ParameterError
+from ..model import chain
+from ..model import experiments as X
+from ..model.budget import time_budget
+from ..model.params import ModelParams
+from ..model.predict import DEFAULT_DELTAS, _check_budget, buckling_end
+from ..model.solve import check_method
 
 SNAP_FACTOR = 10.0  # a tilt jump this many times a typical step's change is a snap proper
 EXPERIMENTS = ("compression", "fixed_gap", "fixed_load", "large_torsion")
@@ -248,7 +248,7 @@ def _cell(v):
 
 
 def _draw(name: str, data: dict) -> bytes:
-    from .io import plots
+    from ..io import plots
 
     return getattr(plots, f"{name}_png")(data)
 
@@ -259,8 +259,8 @@ def write(data: dict, folder: Path, *, workers: int = 2) -> list[Path]:
     The charts are drawn in ``workers`` forked processes (matplotlib is single-threaded and
     its import and drawing are most of the harness's time); 1 draws them here.
     """
-    from .io.atomic import ensure_dir, write_all
-    from .io.report import csv_bytes
+    from ..io.atomic import ensure_dir, write_all
+    from ..io.report import csv_bytes
 
     folder = ensure_dir(folder)
     rows = tables(data)

@@ -2,7 +2,7 @@
 
 The cheap tier searches, the spring model confirms ("no more model than the question needs"):
 
-1. the analytic screen (:mod:`metagen.batch`, vectorised) scores a scrambled Sobol sample of
+1. the analytic screen (:mod:`metagen.search.screen`, vectorised) scores a scrambled Sobol sample of
    the free variables, then three rounds of Gaussian refinement around the best;
 2. the best distinct candidates, rounded to the digits a user types, are rebuilt as
    :class:`~metagen.design.Design` objects, checked against the printer as ``metagen build``
@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .design import TOUCH_GAP_MM, Design, PrinterProfile
-from .errors import MetagenError, ParameterError
+from ..design import TOUCH_GAP_MM, Design, PrinterProfile
+from ..errors import MetagenError, ParameterError
 
 SIGN_NAMES = {"-": -1, "0": 0, "+": 1}
 SIGN_TEXT = {-1: "-", 0: "0", 1: "+"}
@@ -245,7 +245,7 @@ class Space:
         return out
 
     def candidates(self, free_values: dict) -> dict:
-        """Keyword arrays for :func:`metagen.batch.evaluate`."""
+        """Keyword arrays for :func:`metagen.search.screen.evaluate`."""
         n = len(next(iter(free_values.values())))
         kw = {k: np.full(n, v) for k, v in self.fixed.items() if k not in self.free}
         kw.update(free_values)
@@ -299,7 +299,7 @@ def _sign_margin(sign_at, t: Target, n: int) -> np.ndarray:
 
 def screen_margins(res, targets: list[Target]) -> np.ndarray:
     """(N, targets) margins of the screen's answers."""
-    from .batch import gn_sign_at
+    from .screen import gn_sign_at
 
     cols = []
     for t in targets:
@@ -326,7 +326,7 @@ def _scores(res, targets, limit):
 
 def _screen_search(targets, space, printer, limit, rng, n0=2048, rounds=3, elites=24, each=40):
     """Sobol, then Gaussian refinement: (the batch of every candidate, their scores)."""
-    from .batch import evaluate
+    from .screen import evaluate
 
     batches, scores = [], []
 
@@ -371,8 +371,8 @@ def _design_of(space: Space, row: dict) -> Design | None:
 def forward(design: Design, targets: list[Target], params=None) -> tuple[dict, dict]:
     """The spring model's prediction of a design (``metagen predict``'s sweep plus the
     targets' pre-compressions) and each target's margin from it."""
-    from .model import params_from_design, predict
-    from .model.predict import DEFAULT_DELTAS, ZERO_THRESHOLD
+    from ..model import params_from_design, predict
+    from ..model.predict import DEFAULT_DELTAS, ZERO_THRESHOLD
 
     p = params if params is not None else params_from_design(design)
     extra = [d for t in targets for d in t.deltas() if 0.0 <= d < 1.0]
@@ -431,8 +431,8 @@ def _sign_margin_forward(sign_at, t: Target, deltas: np.ndarray) -> float:
 
 
 def _printability(design: Design, printer: PrinterProfile, limit: float) -> dict:
-    from .design import check_fits
-    from .printability import ligament_findings
+    from ..design import check_fits
+    from ..part.printability import ligament_findings
 
     errors, warnings, found = ligament_findings(design, printer)
     try:
@@ -473,7 +473,7 @@ def _verdict(margins: dict, targets: list[Target], pr: dict, far: bool, warns: l
 
 
 def _entry(design, targets, printer, limit, screen_row, calibrated=True) -> dict | None:
-    from .model.params import extrapolation
+    from ..model.params import extrapolation
 
     pa = _printability(design, printer, limit)
     if pa["errors"]:
@@ -509,9 +509,9 @@ def mapping_band(design: Design) -> dict:
     has the paper's calibrated constants, not mapped ones: no band."""
     import itertools
 
-    from .model import params_from_design
-    from .model.params import MAPPING_ERROR
-    from .model.predict import screen
+    from ..model import params_from_design
+    from ..model.params import MAPPING_ERROR
+    from ..model.predict import screen
 
     p = params_from_design(design)
     if "mapping_error" not in p.source:
@@ -543,7 +543,7 @@ def mapping_band(design: Design) -> dict:
 
 def _calibrated(design: Design, targets: list[Target]) -> dict:
     """The same design re-predicted with FE-calibrated constants where the cache has them."""
-    from .calibration import params_for
+    from ..calibration import params_for
 
     try:
         p, info = params_for(design, "auto")

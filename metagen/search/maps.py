@@ -2,11 +2,11 @@
 and a resumable sweep runner (in-process or on Dask) for any per-point function.
 
 A map holds two of a, b, c (mm), pitch_z (mm) on a grid and the others fixed; each grid point
-is evaluated by :func:`metagen.batch.evaluate` and reported as one row: validity, printability,
-the thinnest hinge ligament, the buckling onset ``delta_b``, the self-contact onset ``delta_c``
-and the sign of the Poynting modulus ``G_n`` at one pre-compression ``delta`` (the paper's
-names). Rows never hold NaN: a missing value is an empty cell and the row's ``reason`` says,
-per column, why it is empty.
+is evaluated by :func:`metagen.search.screen.evaluate` and reported as one row: validity,
+printability, the thinnest hinge ligament, the buckling onset ``delta_b``, the self-contact
+onset ``delta_c`` and the sign of the Poynting modulus ``G_n`` at one pre-compression
+``delta`` (the paper's names). Rows never hold NaN: a missing value is an empty cell and the
+row's ``reason`` says, per column, why it is empty.
 
 :func:`run_sweep` is the runner for sweeps too long for one process: tasks (chunks of points,
 each with a stable key) go to a Dask cluster, and each finished chunk's rows are appended to
@@ -24,10 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .design import PAPER, Design, PrinterProfile
-from .errors import ParameterError
-from .io import sweep
-from .io.sweep import Task, cell, iter_csv, read_csv, read_csv_text  # noqa: F401 (the map's API)
+from ..design import PAPER, Design, PrinterProfile
+from ..errors import ParameterError
+from ..io import sweep
+from ..io.sweep import Task, cell, iter_csv, read_csv, read_csv_text  # noqa: F401 (the map's API)
 
 AXES = ("a", "b", "c", "pitch_z")
 UNITS = {"a": "", "b": "", "c": "mm", "pitch_z": "mm"}
@@ -253,7 +253,7 @@ def _reason(valid, model_ok, invalid, model_error, has_db, has_dc, q, theta_c, d
             "so it has no twist buckling and its beams never tilt to contact"
         )
     if not has_dc:
-        from .model.predict import contact_reason
+        from ..model.predict import contact_reason
 
         return "delta_c: " + contact_reason(theta_c, db, at)
     return ""
@@ -273,7 +273,7 @@ def evaluate_points(
     printer: PrinterProfile | None = None,
 ) -> list[dict]:
     """Rows for points lo..hi of ``grid`` (plain Python values, None where empty)."""
-    from .batch import evaluate, gn_sign_at
+    from .screen import evaluate, gn_sign_at
 
     p = grid.candidates(lo, hi)
     res = evaluate(
@@ -364,9 +364,9 @@ def fe_points(grid: Grid, lo: int, hi: int, *, delta: float, printer, level: str
     constants for (a mesh that fails, a contour without contact arms) keeps its validity and
     printability, and its onsets are empty with the FE tier's reason: no silent fall back to
     the mapping."""
-    from .calibration import params_for
-    from .errors import MetagenError
-    from .model.predict import screen
+    from ..calibration import params_for
+    from ..errors import MetagenError
+    from ..model.predict import screen
 
     tier = f"fe-anchored ({level} mesh)"
     rows = evaluate_points(grid, lo, hi, delta=delta, printer=printer)
@@ -453,12 +453,12 @@ def model_stamp(fe: bool = False) -> str:
     import hashlib
     import json
 
-    from . import __version__
-    from .model.params import MAPPING_LAWS
+    from .. import __version__
+    from ..model.params import MAPPING_LAWS
 
     blob = json.dumps(MAPPING_LAWS, sort_keys=True)
     if fe:
-        from .fe.cache import FE_VERSION
+        from ..fe.cache import FE_VERSION
 
         blob += f" fe {FE_VERSION}"
     return f"metagen {__version__} {hashlib.sha256(blob.encode()).hexdigest()[:10]}"

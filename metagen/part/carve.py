@@ -10,7 +10,8 @@ makes exactly that: all side faces are planes through the apex, so they are exac
 polygonal contour).
 
 Tessellation comes from one chord tolerance: the cylinders get the fewest segments whose
-sagitta is below it, the contour is sampled adaptively (:func:`metagen.shape.sample_contour`).
+sagitta is below it, the contour is sampled adaptively
+(:func:`metagen.part.contour.sample_contour`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import numpy as np
 
 from ..design import OUTER_TRIM_MM, Design
 from ..errors import GeometryError
-from ..shape import contour_xy, sample_contour
+from .contour import contour_xy, sample_contour
 
 
 def cylinder_segments(radius: float, tol: float, multiple: int = 1) -> int:
@@ -329,3 +330,6 @@ def _finish(design: Design, part: m3d.Manifold) -> m3d.Manifold:
             "boolean went wrong"
         )
     return part
+
+
+STRATEGIES = {"symmetric": build_part, "batch": build_part_batch, "naive": build_part_naive}
