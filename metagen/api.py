@@ -96,14 +96,14 @@ def build(
     those coplanar faces soundly, and every strategy gives the right genus at 1-20 layers.
     """
     from .io.meshfiles import as_trimesh
-    from .part import carve as geometry
+    from .part.carve import STRATEGIES
 
     if strategy not in STRATEGY_NAMES:
         raise ParameterError("strategy", strategy, "one of " + ", ".join(STRATEGY_NAMES))
     if not force:
         check_fits(design, printer)
     t0 = time.perf_counter()
-    solid = geometry.STRATEGIES[strategy](design)
+    solid = STRATEGIES[strategy](design)
     t1 = time.perf_counter()
     mesh = solid.to_mesh()
     placed = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3].copy()

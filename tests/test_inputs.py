@@ -122,12 +122,12 @@ def test_out_that_cannot_be_created_or_written(tmp_path):
 
 def test_a_kernel_failure_exits_1(tmp_path, monkeypatch):
     from metagen.errors import GeometryError
-    from metagen.part import carve as geometry
+    from metagen.part import carve
 
     def broken(design):
         raise GeometryError("the boolean kernel failed while carving the pores: test")
 
-    monkeypatch.setitem(geometry.STRATEGIES, "symmetric", broken)
+    monkeypatch.setitem(carve.STRATEGIES, "symmetric", broken)
     res = run("build", "--no-png", "--out", tmp_path)
     assert res.exit_code == 1 and "kernel failed" in res.output and "Traceback" not in res.output
     assert not any(tmp_path.iterdir())

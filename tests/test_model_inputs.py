@@ -22,7 +22,7 @@ from metagen.model.equilibrium import newton, reduced_min_eig
 from metagen.model.params import DIMENSIONLESS_LIMITS, MAX_MODEL_LAYERS, MODEL_LIMITS
 from metagen.model.predict import screen, screen_designs
 from metagen.model.state import Loading
-from metagen.rheometer import spring as harness
+from metagen.rheometer import spring
 
 PROPERTY = settings(
     max_examples=6,
@@ -259,8 +259,8 @@ def test_the_time_budget_ends_a_prediction_and_says_so():
     check_contract(d)
     assert d["solver"]["timed_out"] and d["solver"]["time_budget_s"] == 0.002
     assert any("time budget of 0.002 s ran out" in n for n in d["notes"])
-    data = harness.run(ModelParams(), large_steps=10, time_budget_s=0.002)
-    assert data["solver"]["timed_out"] and harness.summary(data)["timed_out"]
+    data = spring.run(ModelParams(), large_steps=10, time_budget_s=0.002)
+    assert data["solver"]["timed_out"] and spring.summary(data)["timed_out"]
     with pytest.raises(ParameterError):
         predict(ModelParams(), time_budget_s=0.0)
 
@@ -332,9 +332,9 @@ def test_no_numpy_warning_leaks_from_the_model():
         start = solve(p, Loading.gap(p, d, 0.0))
         for method in ("lbfgs", "nelder-mead"):  # the optimisers' far probes overflowed
             solve(p, Loading.gap(p, d, 0.004), method=method, start=start)
-        data = harness.run(p, large_steps=20)
-        assert non_finite(harness.summary(data)) == []
-        for rows in harness.tables(data).values():
+        data = spring.run(p, large_steps=20)
+        assert non_finite(spring.summary(data)) == []
+        for rows in spring.tables(data).values():
             assert non_finite(rows) == []
         big = X.large_torsion(p, 0.13, phi_max=1.0, steps=10)
         assert np.isfinite(big["G_n_over_Y"]).all() and np.isfinite(big["G_s_over_Y"]).all()

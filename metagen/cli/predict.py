@@ -136,7 +136,7 @@ def test_harness(
     """Run the paper's rheometer experiments on the model: CSV and PNG into OUT/NAME/."""
     delta, method = opts["delta"], opts["method"]
     with C.guard("running the virtual experiments", opts):
-        from ..rheometer import spring as harness
+        from ..rheometer import spring
 
         resolved = C.resolve(opts)
         name = name or resolved.meta.get("name", "part")
@@ -158,10 +158,10 @@ def test_harness(
                     / 13
                 )
 
-            data = harness.run(resolved.params, method=method, deltas=deltas, progress=progress)
+            data = spring.run(resolved.params, method=method, deltas=deltas, progress=progress)
         tier = resolved.tier.get("used")
-        files = harness.write(data, Path(out) / name)
-        summ = harness.summary(data)
+        files = spring.write(data, Path(out) / name)
+        summ = spring.summary(data)
         rows = [
             (
                 "constants",
