@@ -1,6 +1,9 @@
+import fcntl
 import os
+import pickle
 import sys
 import tempfile
+from pathlib import Path
 
 import pytest
 
@@ -30,3 +33,29 @@ def paper():
 @pytest.fixture(scope="session")
 def paper_build(paper):
     return build(paper)
+
+
+@pytest.fixture(scope="session")
+def shared(tmp_path_factory):
+    """``shared(name, fn)``: fn() computed once for the whole run, however many xdist workers
+    ask (the first computes it under a file lock, the others load its pickle), so an
+    expensive FE analysis is not repeated on every worker its tests land on."""
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # the folder all workers of this run share
+    folder = Path(root) / "shared-results"
+    folder.mkdir(exist_ok=True)
+
+    def get(name: str, fn):
+        target = folder / f"{name}.pkl"
+        with open(folder / f"{name}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if target.exists():
+                return pickle.loads(target.read_bytes())
+            value = fn()
+            tmp = target.with_suffix(".tmp")
+            tmp.write_bytes(pickle.dumps(value))
+            tmp.replace(target)
+            return value
+
+    return get

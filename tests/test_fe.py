@@ -45,24 +45,37 @@ CI_SIZE = MeshSize().scaled(2.0)  # coarser than the "coarse" level: CI-fast
 HINGES = MeshSize(across=3.0, h_min=0.12, h_max=6.0, curvature=2.5)
 
 
-PAPER_PROGRESS: list = []
+def _paper_with_progress():
+    seen = []
+    res = analyze(Design(), size=CI_SIZE, progress=lambda f, s: seen.append((f, s)))
+    return res, seen
 
 
 @pytest.fixture(scope="module")
-def paper_fe():
-    return analyze(Design(), size=CI_SIZE, progress=lambda f, s: PAPER_PROGRESS.append((f, s)))
+def paper_fe_progress(shared):
+    return shared("paper_fe_ci", _paper_with_progress)
 
 
-def test_an_analysis_reports_its_progress_stage_by_stage(paper_fe):
-    fractions = [f for f, _ in PAPER_PROGRESS]
-    stages = [s for _, s in PAPER_PROGRESS]
+@pytest.fixture(scope="module")
+def paper_fe(paper_fe_progress):
+    return paper_fe_progress[0]
+
+
+def test_an_analysis_reports_its_progress_stage_by_stage(paper_fe_progress):
+    seen = paper_fe_progress[1]
+    fractions = [f for f, _ in seen]
+    stages = [s for _, s in seen]
     assert stages == ["mesh", "assemble", "compression", "torsion", "buckling", "done"]
     assert fractions == sorted(fractions) and fractions[0] == 0.0 and fractions[-1] == 1.0
 
 
-@pytest.fixture(scope="module")
-def one_layer_reduced():
+def _one_layer_reduced():
     return analyze(Design(layers=1), size=HINGES, domain=REDUCED, n_modes=1)
+
+
+@pytest.fixture(scope="module")
+def one_layer_reduced(shared):
+    return shared("one_layer_reduced", _one_layer_reduced)
 
 
 def test_fe_imports_neither_geometry_nor_model():

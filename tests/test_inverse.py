@@ -253,15 +253,19 @@ def test_a_cached_calibration_re_predicts_the_winner_and_both_answers_are_shown(
     assert set(e["calibrated"]["margins"]) == {t.key for t in targets}
 
 
-def test_without_a_calibration_the_entry_says_how_to_get_one():
-    res = search([value_target("delta_c", "--delta-c", "0.12")], _space(Design()))
-    c = res["designs"][0]["calibrated"]
+@pytest.fixture(scope="module")
+def delta_c_012():
+    """One search (delta_c 0.12 over a, b, c, nothing calibrated) that several tests read."""
+    return search([value_target("delta_c", "--delta-c", "0.12")], _space(Design()))
+
+
+def test_without_a_calibration_the_entry_says_how_to_get_one(delta_c_012):
+    c = delta_c_012["designs"][0]["calibrated"]
     assert c["used"] is None and "metagen calibrate" in c["reason"]
 
 
-def test_every_design_says_how_far_the_mapping_error_moves_its_onsets():
-    res = search([value_target("delta_c", "--delta-c", "0.12")], _space(Design()))
-    for e in res["designs"]:
+def test_every_design_says_how_far_the_mapping_error_moves_its_onsets(delta_c_012):
+    for e in delta_c_012["designs"]:
         band = e["uncertainty"]
         lo, hi = band["delta_c"]
         assert lo < e["screen"]["delta_c"] < hi  # the nominal value inside its band

@@ -254,16 +254,19 @@ def compliance_rows(a, b, c, pores, r_outer, r_inner, pitch_z) -> np.ndarray:
         cos4, cos8 = np.cos(4.0 * u), np.cos(8.0 * u)
         rho = np.linspace(ri, R, 17)[:, None]
         z = np.linspace(-0.5 * p, 0.5 * p, 161)[None, :]
-        zr = z / rho
+        # the sector's angle at (rho, z) is the tabulated one at zeta = z / rho: the linear
+        # interpolation's indices and weights are the same for every member of the group
+        t = (z / rho - zeta[0, 0]) / (zeta[0, 1] - zeta[0, 0])
+        i0 = np.clip(np.floor(t).astype(np.intp), 0, zeta.shape[1] - 2)
+        w = t - i0
         for lo in range(0, len(members), CHUNK):
             m = members[lo : lo + CHUNK]
             A, B, C = (v[m, None, None] for v in (a, b, c))
             inside = radius < C * ((1.0 - (A + B)) + A * cos4 + B * cos8)
             material = (~inside).mean(axis=1) * (2.0 * math.pi / n)
-            for j, row in enumerate(m):
-                ang = np.interp(zr, zeta[0], material[j])
-                area = np.trapezoid(ang * rho, rho[:, 0], axis=0)
-                out[row] = float(np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0]))
+            ang = material[:, i0] * (1.0 - w) + material[:, i0 + 1] * w  # (members, rho, z)
+            area = np.trapezoid(ang * rho, rho[:, 0], axis=1)
+            out[m] = np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0], axis=1)
     return out
 
 
