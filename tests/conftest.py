@@ -25,6 +25,25 @@ except ImportError:  # hypothesis is a test extra
     pass
 
 
+def pytest_report_header(config):
+    """The versions of metagen's dependencies this run resolved, first thing in the log (a CI
+    run's are what constraints.txt pins once it is green)."""
+    from importlib.metadata import PackageNotFoundError, requires, version
+
+    names = []
+    for req in requires("metagen") or []:
+        if "extra ==" in req and "test" not in req:
+            continue
+        name = req.split(";")[0].split("[")[0]
+        for sep in "<>=!~ ":
+            name = name.split(sep)[0]
+        try:
+            names.append(f"{name} {version(name)}")
+        except PackageNotFoundError:
+            names.append(f"{name} (missing)")
+    return "metagen's dependencies: " + ", ".join(names)
+
+
 @pytest.fixture(scope="session")
 def paper():
     return Design()
