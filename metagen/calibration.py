@@ -139,6 +139,8 @@ def summary(cal, cached: bool) -> dict:
             "elements": res.mesh.elements,
             "dofs": res.mesh.dofs,
             "size_mm": list(res.mesh.size_mm),
+            "algorithm_3d": res.mesh.algorithm_3d,
+            "wall_size_repair": res.mesh.wall_size_repair,
         },
         "Yeff_over_Y": res.Yeff_over_Y,
         "Gs0_over_Y": res.Gs0_over_Y,

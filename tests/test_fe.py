@@ -201,6 +201,38 @@ def test_mesher_failure_is_an_error_with_a_reason(monkeypatch):
         analyze(Design(), size=CI_SIZE)
 
 
+def test_a_failing_3d_mesher_falls_back_to_the_next_algorithm(monkeypatch):
+    real = fe_geometry._generate_with
+    tried = []
+
+    def hxt_fails(gmsh, size, algorithm_3d):
+        tried.append(algorithm_3d)
+        if algorithm_3d == 10:
+            raise Exception("HXT 3D mesh failed")  # what gmsh raised on a valid design
+        return real(gmsh, size, algorithm_3d)
+
+    monkeypatch.setattr(fe_geometry, "_generate_with", hxt_fails)
+    mesh = mesh_design(Design(layers=1), REDUCED, CI_SIZE)
+    assert tried == [10, 1] and mesh.info["algorithm_3d"] == "Delaunay"
+    assert "HXT 3D mesh failed" in mesh.info["attempts_failed"][0]
+    assert len(mesh.tets) > 0
+
+
+def test_when_every_3d_mesher_fails_the_error_names_each(monkeypatch):
+    def fails(gmsh, size, algorithm_3d):
+        raise Exception(f"failed with {algorithm_3d}")
+
+    monkeypatch.setattr(fe_geometry, "_generate_with", fails)
+    with pytest.raises(MeshingError) as err:
+        mesh_design(Design(layers=1), REDUCED, CI_SIZE)
+    for attempt in (
+        "HXT with the walls' size x1",
+        "Delaunay with",
+        "HXT with the walls' size x0.5",
+    ):
+        assert attempt in str(err.value)
+
+
 def test_singular_solve_is_an_error_not_a_number():
     # frictionless plates hold a bar only axially: it can slide and spin
     mesh = mesh_bar(1.0, 10.0, 1.0)

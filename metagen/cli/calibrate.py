@@ -32,6 +32,8 @@ def calibration_dict(cal, cached: bool, spring_delta_b) -> dict:
             "elements": res.mesh.elements,
             "dofs": res.mesh.dofs,
             "size_mm": list(res.mesh.size_mm),
+            "algorithm_3d": res.mesh.algorithm_3d,
+            "wall_size_repair": res.mesh.wall_size_repair,
         },
         "convergence": cal.convergence,
         "contact_error": cal.contact_error,
@@ -103,6 +105,13 @@ def calibrate(
                 f"{mesh.value}: {out['mesh']['elements']} P2 tetrahedra, {out['mesh']['dofs']} "
                 f"dofs, element size {out['mesh']['size_mm'][0]:.2g}.."
                 f"{out['mesh']['size_mm'][1]:.2g} mm"
+                + (
+                    f" (gmsh {out['mesh']['algorithm_3d']}, the walls' size x"
+                    f"{out['mesh']['wall_size_repair']:g} where the first mesh failed)"
+                    if out["mesh"]["wall_size_repair"] != 1.0
+                    or out["mesh"]["algorithm_3d"] != "HXT"
+                    else ""
+                )
                 + (", from the cache" if cached else f", {out['seconds']:.1f} s"),
             ),
             ("Y_eff / Y", f"{out['Yeff_over_Y']:.4f}{change('Yeff_over_Y')}"),

@@ -263,6 +263,8 @@ def analyze(
             size_mm=(size.h_min, size.h_max),
             straightened=int(mesh.info.get("straightened", 0)),
             volume_error=float(vol_err),
+            algorithm_3d=str(mesh.info.get("algorithm_3d", "HXT")),
+            wall_size_repair=float(mesh.info.get("wall_size_repair", 1.0)),
         ),
         seconds=secs,
         peak_memory_mb=_peak_mb(),

@@ -394,7 +394,62 @@ def _session():
             gmsh.finalize()
 
 
-def _generate(gmsh, size: MeshSize, curved: bool, what: str) -> None:
+# Where gmsh fails on a valid design, its surface mesh is at fault: at a deep notch (b = 0.36
+# with a = -0.18, say) a wall's facets cut through the segments of the wall facing it, and
+# it stops with "a segment and a facet intersect" (HXT says "HXT 3D mesh failed"). Each
+# attempt below then runs in a fresh session (a model whose 3D mesh failed once meshes to
+# nothing afterwards): gmsh's Delaunay, which recovers the boundary its own way, then HXT with
+# the walls' size per radius of curvature scaled down (finer only, so no accuracy is given
+# up). For that design the default mesh failed as first built and meshed at 0.85.
+ATTEMPTS = (
+    (1.0, 10, "HXT"),
+    (1.0, 1, "Delaunay"),
+    (0.85, 10, "HXT"),
+    (0.7, 10, "HXT"),
+    (0.6, 10, "HXT"),
+    (0.5, 10, "HXT"),
+)  # (wall size factor, Algorithm3D, name)
+
+
+class _MesherFailed(MeshingError):
+    """gmsh's mesher (not the geometry kernel) gave up: another attempt may succeed."""
+
+
+def _generate(gmsh, size: MeshSize, algorithm_3d: int = 10, name: str = "HXT") -> None:
+    """Mesh the model in 3D; :class:`_MesherFailed` with gmsh's reason if it fails or
+    produces no tetrahedra."""
+    try:
+        _generate_with(gmsh, size, algorithm_3d)
+        if not len(gmsh.model.mesh.getElementsByType(11)[0]):  # 10-node tetrahedra
+            raise RuntimeError("no tetrahedra")
+    except Exception as exc:  # gmsh raises plain Exceptions carrying its log line
+        raise _MesherFailed(f"{name}: {exc}") from exc
+
+
+def _mesh_once(design, domain, size: MeshSize, carve: bool, algorithm_3d: int, name: str):
+    """One gmsh session: the solid, its boundary groups, the size field, the mesh.
+    Returns (raw mesh, planes, z_top, z_mid)."""
+    with _session() as gmsh:
+        try:
+            vol, z_lo, z_top, z_mid = _build_solid(gmsh, design, domain, carve)
+        except MeshingError:
+            raise
+        except Exception as exc:
+            raise MeshingError(
+                f"gmsh's OpenCASCADE kernel could not build the part: {exc}"
+            ) from exc
+        groups_s, planes = _classify(gmsh, design, domain, vol, z_lo, z_top)
+        lo, hi = np.array(gmsh.model.getBoundingBox(3, vol)).reshape(2, 3)
+        axes, vals = size_field(design, domain, size, (lo - 0.3, hi + 0.3), carve)
+        view = _add_grid_view(gmsh, axes, vals)
+        fld = gmsh.model.mesh.field.add("PostView")
+        gmsh.model.mesh.field.setNumber(fld, "ViewTag", view)
+        gmsh.model.mesh.field.setAsBackgroundMesh(fld)
+        _generate(gmsh, size, algorithm_3d, name)
+        return _extract(gmsh, vol, groups_s), planes, z_top, z_mid
+
+
+def _generate_with(gmsh, size: MeshSize, algorithm_3d: int) -> None:
     for key, val in (
         ("Mesh.MeshSizeExtendFromBoundary", 0),
         ("Mesh.MeshSizeFromPoints", 0),
@@ -402,7 +457,7 @@ def _generate(gmsh, size: MeshSize, curved: bool, what: str) -> None:
         ("Mesh.MeshSizeMax", size.h_max),
         ("Mesh.MeshSizeMin", size.h_min),
         ("Mesh.Algorithm", 6),
-        ("Mesh.Algorithm3D", 10),
+        ("Mesh.Algorithm3D", algorithm_3d),
         ("Mesh.MaxNumThreads3D", 1),
         ("Mesh.ElementOrder", 2),
         # straight second-order elements: the mid-edge nodes on the walls are moved onto the
@@ -414,10 +469,7 @@ def _generate(gmsh, size: MeshSize, curved: bool, what: str) -> None:
         ("Mesh.Optimize", 1),
     ):
         gmsh.option.setNumber(key, val)
-    try:
-        gmsh.model.mesh.generate(3)
-    except Exception as exc:  # gmsh raises plain Exceptions carrying its log line
-        raise MeshingError(f"gmsh could not mesh {what}: {exc}") from exc
+    gmsh.model.mesh.generate(3)
 
 
 def _finish(raw, what: str, walls: list | None):
@@ -457,27 +509,23 @@ def mesh_design(
         # hinges thinner than the level's floor still get `across` elements
         size = replace(size, h_min=min(size.h_min, thin / size.across))
     t0 = time.perf_counter()
-    with _session() as gmsh:
+    failures = []
+    for factor, code, name in ATTEMPTS if carve else ATTEMPTS[:2]:
+        trial = replace(size, curvature=size.curvature * factor)
         try:
-            vol, z_lo, z_top, z_mid = _build_solid(gmsh, design, domain, carve)
-        except MeshingError:
-            raise
-        except Exception as exc:
-            raise MeshingError(
-                f"gmsh's OpenCASCADE kernel could not build the part: {exc}"
-            ) from exc
-        groups_s, planes = _classify(gmsh, design, domain, vol, z_lo, z_top)
-        lo, hi = np.array(gmsh.model.getBoundingBox(3, vol)).reshape(2, 3)
-        axes, vals = size_field(design, domain, size, (lo - 0.3, hi + 0.3), carve)
-        view = _add_grid_view(gmsh, axes, vals)
-        fld = gmsh.model.mesh.field.add("PostView")
-        gmsh.model.mesh.field.setNumber(fld, "ViewTag", view)
-        gmsh.model.mesh.field.setAsBackgroundMesh(fld)
-        _generate(gmsh, size, curved, what)
-        raw = _extract(gmsh, vol, groups_s)
+            raw, planes, z_top, z_mid = _mesh_once(design, domain, trial, carve, code, name)
+        except _MesherFailed as exc:
+            failures.append(f"{name} with the walls' size x{factor:g}: {exc}")
+            continue
+        size, algorithm = trial, name
+        break
+    else:
+        raise MeshingError(f"gmsh could not mesh {what}: " + "; ".join(failures))
     nodes, tets, groups, info = _finish(
         raw, what, _walls(design, domain, carve) if curved else None
     )
+    info.update(algorithm_3d=algorithm, wall_size_repair=factor)
+    info["attempts_failed"] = failures
     return FEMesh(
         nodes,
         tets,
@@ -505,7 +553,10 @@ def mesh_bar(radius: float, length: float, h: float, curved: bool = True) -> FEM
             z0, z1 = gmsh.model.getBoundingBox(2, s)[2::3]
             if abs(z1 - z0) < GEOM_TOL_MM:
                 surf["top" if z0 > 0.5 * length else "bottom"].append(s)
-        _generate(gmsh, size, curved, "the bar")
+        try:
+            _generate(gmsh, size)
+        except _MesherFailed as exc:
+            raise MeshingError(f"gmsh could not mesh the bar: {exc}") from exc
         raw = _extract(gmsh, vol, surf)
     nodes, tets, groups, info = _finish(raw, "the bar", [_Cylinder(radius)] if curved else None)
     return FEMesh(
