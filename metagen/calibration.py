@@ -114,10 +114,12 @@ def fe_calibration(
     return out
 
 
-def _fe_constants(cal) -> dict:
-    """SI constants from a calibration; contact geometry is required."""
+def _fe_constants(cal, need_contact: bool = True) -> dict:
+    """SI constants from a calibration. A contour without teeth has no contact geometry:
+    alpha and r are then None, or an error where ``need_contact`` (the anchor)."""
     c = cal.constants
-    if c["alpha_rad"] is None or c["arm_radius_mm"] is None:
+    missing = c["alpha_rad"] is None or c["arm_radius_mm"] is None
+    if missing and need_contact:
         raise CalibrationUnavailable(
             "the FE tier has no contact constants for this design: "
             + (cal.contact_error or "the contour gives no contact geometry")
@@ -125,9 +127,23 @@ def _fe_constants(cal) -> dict:
     return {
         "k": c["k_N_per_m"],
         "kb": c["kb_N_m"],
-        "alpha": c["alpha_rad"],
-        "r": c["arm_radius_mm"] * 1e-3,
+        "alpha": None if missing else c["alpha_rad"],
+        "r": None if missing else c["arm_radius_mm"] * 1e-3,
     }
+
+
+def _mapped_contact(base, new: dict, how: dict, why: str | None) -> None:
+    """A contour without teeth has no contact arms for the FE tier to measure: alpha and r
+    stay the mapping's (for a near-round pore, an alpha so small that the branch reaches
+    contact only beyond the model's onset limit, so delta_c is none with its reason), and
+    the source says so; k and k_b still come from FE."""
+    reason = why or "the contour gives no contact geometry"
+    for key in ("alpha", "r"):
+        new[key] = getattr(base, key)
+        how[key] = (
+            f"mapped ({base.source.get(key, 'the fitted mapping')}): the FE tier has no "
+            f"contact geometry for this contour: {reason}"
+        )
 
 
 def summary(cal, cached: bool) -> dict:
@@ -201,13 +217,6 @@ def params_for(
         if mine is None or ref is None:
             info.update(used="mapped", hint=HINT)
             return base, info
-        if mine[0].constants["alpha_rad"] is None:  # no contact geometry: the mapping's
-            info.update(
-                used="mapped",
-                hint="the FE calibration in the cache has no contact "
-                "constants for this design: " + (mine[0].contact_error or ""),
-            )
-            return base, info
         source = info["used"] = "fe-anchored"
         pair = (mine, ref)
     elif source == "fe":
@@ -222,7 +231,7 @@ def params_for(
             fe_calibration(Design(), level, progress=second),
         )
     (cal, cached), ref = pair[0], pair[1]
-    fe = _fe_constants(cal)
+    fe = _fe_constants(cal, need_contact=False)
     info["calibration"] = summary(cal, cached)
     if source == "fe":
         scale = y / FE_YOUNGS_PA
@@ -245,15 +254,24 @@ def params_for(
                 "r": pf["r"] / (PAPER_R_MM * 1e-3),
             },
         }
-        theta_paper = 0.5 * math.pi - 2 * PAPER_ALPHA
-        theta = theta_paper * (0.5 * math.pi - 2 * fe["alpha"]) / (0.5 * math.pi - 2 * pf["alpha"])
         new = {
             "k": PAPER_K * (y / PAPER_Y) * fe["k"] / pf["k"],
             "kb": PAPER_KB * (y / PAPER_Y) * fe["kb"] / pf["kb"],
-            "alpha": 0.5 * (0.5 * math.pi - theta),
-            "r": PAPER_R_MM * 1e-3 * fe["r"] / pf["r"],
         }
+        if fe["alpha"] is not None:
+            theta_paper = 0.5 * math.pi - 2 * PAPER_ALPHA
+            theta = (
+                theta_paper * (0.5 * math.pi - 2 * fe["alpha"]) / (0.5 * math.pi - 2 * pf["alpha"])
+            )
+            new["alpha"] = 0.5 * (0.5 * math.pi - theta)
+            new["r"] = PAPER_R_MM * 1e-3 * fe["r"] / pf["r"]
         how = {k: "fe-anchored: the paper's value x FE(design) / FE(paper's design)" for k in new}
+    if fe["alpha"] is None:
+        _mapped_contact(base, new, how, cal.contact_error)
+        info["hint"] = (
+            "alpha and r are the mapping's: the FE tier has no contact geometry for this "
+            "contour (" + (cal.contact_error or "none found") + ")"
+        )
     src = {**how, "youngs": base.source.get("youngs", "paper"), "extrapolation": []}
     return replace(base, source=src, **new), info  # replace() re-runs the model's checks
 

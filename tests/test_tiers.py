@@ -59,6 +59,26 @@ def test_anchored_constants_at_the_paper_design_are_the_papers(monkeypatch):
     assert ratio["kb"] == pytest.approx(5.4e-4 / PAPER_KB)
 
 
+def test_a_contour_without_teeth_takes_fe_stiffness_and_says_its_contact_is_mapped(monkeypatch):
+    # the FE tier measures no contact arms on a toothless contour: k and k_b still come from
+    # FE (anchored), alpha and r stay the mapping's, and the sources and the hint say so
+    round_ish = replace(Design(), a=-0.18, b=0.36, c=4.6)
+    toothless = _Fake(2000.0, 3.0e-3, None, None)
+    toothless.contact_error = "the contour has no teeth"
+    _with(
+        monkeypatch,
+        {PAPER: _Fake(1380.0, 5.4e-4, 0.46, 3.68), (-0.18, 0.36, 4.6): toothless},
+    )
+    mapped, _ = tiers.params_for(round_ish, "mapped")
+    for source in ("fe-anchored", "auto"):
+        p, info = tiers.params_for(round_ish, source)
+        assert info["used"] == "fe-anchored"
+        assert p.kb == pytest.approx(PAPER_KB * 3.0e-3 / 5.4e-4)
+        assert p.alpha == mapped.alpha and p.r == mapped.r
+        assert p.source["alpha"].startswith("mapped") and "no teeth" in p.source["r"]
+        assert "no contact geometry" in info["hint"]
+
+
 def test_anchored_constants_carry_the_fe_ratio(monkeypatch):
     other = replace(Design(), c=4.5)
     _with(
