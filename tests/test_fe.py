@@ -193,8 +193,8 @@ def test_unmeshable_design_is_an_error_with_a_reason():
 
 
 def test_mesher_failure_is_an_error_with_a_reason(monkeypatch):
-    def fail(gmsh, size, curved, what):
-        raise MeshingError(f"gmsh could not mesh {what}: Invalid boundary mesh (overlapping)")
+    def fail(gmsh, size, algorithm_3d=10):
+        raise MeshingError("gmsh could not mesh it: Invalid boundary mesh (overlapping)")
 
     monkeypatch.setattr(fe_geometry, "_generate", fail)
     with pytest.raises(MeshingError, match="could not mesh"):

@@ -415,7 +415,7 @@ class _MesherFailed(MeshingError):
     """gmsh's mesher (not the geometry kernel) gave up: another attempt may succeed."""
 
 
-def _generate(gmsh, size: MeshSize, algorithm_3d: int = 10, name: str = "HXT") -> None:
+def _generate(gmsh, size: MeshSize, algorithm_3d: int = 10) -> None:
     """Mesh the model in 3D; :class:`_MesherFailed` with gmsh's reason if it fails or
     produces no tetrahedra."""
     try:
@@ -423,10 +423,10 @@ def _generate(gmsh, size: MeshSize, algorithm_3d: int = 10, name: str = "HXT") -
         if not len(gmsh.model.mesh.getElementsByType(11)[0]):  # 10-node tetrahedra
             raise RuntimeError("no tetrahedra")
     except Exception as exc:  # gmsh raises plain Exceptions carrying its log line
-        raise _MesherFailed(f"{name}: {exc}") from exc
+        raise _MesherFailed(str(exc)) from exc
 
 
-def _mesh_once(design, domain, size: MeshSize, carve: bool, algorithm_3d: int, name: str):
+def _mesh_once(design, domain, size: MeshSize, carve: bool, algorithm_3d: int):
     """One gmsh session: the solid, its boundary groups, the size field, the mesh.
     Returns (raw mesh, planes, z_top, z_mid)."""
     with _session() as gmsh:
@@ -445,7 +445,7 @@ def _mesh_once(design, domain, size: MeshSize, carve: bool, algorithm_3d: int, n
         fld = gmsh.model.mesh.field.add("PostView")
         gmsh.model.mesh.field.setNumber(fld, "ViewTag", view)
         gmsh.model.mesh.field.setAsBackgroundMesh(fld)
-        _generate(gmsh, size, algorithm_3d, name)
+        _generate(gmsh, size, algorithm_3d)
         return _extract(gmsh, vol, groups_s), planes, z_top, z_mid
 
 
@@ -513,7 +513,7 @@ def mesh_design(
     for factor, code, name in ATTEMPTS if carve else ATTEMPTS[:2]:
         trial = replace(size, curvature=size.curvature * factor)
         try:
-            raw, planes, z_top, z_mid = _mesh_once(design, domain, trial, carve, code, name)
+            raw, planes, z_top, z_mid = _mesh_once(design, domain, trial, carve, code)
         except _MesherFailed as exc:
             failures.append(f"{name} with the walls' size x{factor:g}: {exc}")
             continue
