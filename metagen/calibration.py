@@ -132,11 +132,12 @@ def _fe_constants(cal, need_contact: bool = True) -> dict:
     }
 
 
-def _mapped_contact(base, new: dict, how: dict, why: str | None) -> None:
+def _mapped_contact(base, new: dict, how: dict, why: str | None) -> list[str]:
     """A contour without teeth has no contact arms for the FE tier to measure: alpha and r
     stay the mapping's (for a near-round pore, an alpha so small that the branch reaches
     contact only beyond the model's onset limit, so delta_c is none with its reason), and
-    the source says so; k and k_b still come from FE."""
+    the source says so; k and k_b still come from FE. Returns the extrapolation this is:
+    the contact laws were fitted on toothed contours only, and the mapping's own range."""
     reason = why or "the contour gives no contact geometry"
     for key in ("alpha", "r"):
         new[key] = getattr(base, key)
@@ -144,6 +145,11 @@ def _mapped_contact(base, new: dict, how: dict, why: str | None) -> None:
             f"mapped ({base.source.get(key, 'the fitted mapping')}): the FE tier has no "
             f"contact geometry for this contour: {reason}"
         )
+    return [
+        "alpha and r: the mapping's contact laws, fitted on toothed contours only, for a "
+        "contour without teeth",
+        *(f"alpha and r: {r}" for r in base.source.get("extrapolation", [])),
+    ]
 
 
 def summary(cal, cached: bool) -> dict:
@@ -266,13 +272,14 @@ def params_for(
             new["alpha"] = 0.5 * (0.5 * math.pi - theta)
             new["r"] = PAPER_R_MM * 1e-3 * fe["r"] / pf["r"]
         how = {k: "fe-anchored: the paper's value x FE(design) / FE(paper's design)" for k in new}
+    far = []
     if fe["alpha"] is None:
-        _mapped_contact(base, new, how, cal.contact_error)
+        far = _mapped_contact(base, new, how, cal.contact_error)
         info["hint"] = (
             "alpha and r are the mapping's: the FE tier has no contact geometry for this "
             "contour (" + (cal.contact_error or "none found") + ")"
         )
-    src = {**how, "youngs": base.source.get("youngs", "paper"), "extrapolation": []}
+    src = {**how, "youngs": base.source.get("youngs", "paper"), "extrapolation": far}
     return replace(base, source=src, **new), info  # replace() re-runs the model's checks
 
 

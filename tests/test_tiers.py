@@ -77,6 +77,9 @@ def test_a_contour_without_teeth_takes_fe_stiffness_and_says_its_contact_is_mapp
         assert p.alpha == mapped.alpha and p.r == mapped.r
         assert p.source["alpha"].startswith("mapped") and "no teeth" in p.source["r"]
         assert "no contact geometry" in info["hint"]
+        # mapped laws on a contour they were not fitted on: an extrapolation, and says why
+        assert any("toothed contours only" in r for r in p.source["extrapolation"])
+        assert any("b = 0.36" in r for r in p.source["extrapolation"])
 
 
 def test_anchored_constants_carry_the_fe_ratio(monkeypatch):
