@@ -75,12 +75,16 @@ def calibrate(
         out = calibration_dict(cal, cached, None)
         try:
             from ..calibration import params_for
+            from ..model.predict import onset_reasons
 
             p, _ = params_for(design, "fe", level=mesh.value)
             db = chain.delta_b(p)
             out["delta_b_spring"] = db if math.isfinite(db) else None
+            if out["delta_b_spring"] is None:
+                out["reasons"] = {"delta_b_spring": onset_reasons(p)["delta_b"]}
         except Exception as exc:  # the FE numbers stand without the spring model's onset
             out["delta_b_spring_error"] = f"{type(exc).__name__}: {exc}"
+            out["reasons"] = {"delta_b_spring": f"the spring model has no answer: {exc}"}
         if sensitivity:
             from ..calibration import sensitivity as neck
 
@@ -121,8 +125,13 @@ def calibrate(
             (
                 "delta_b",
                 f"{C.fmt(out['delta_b_fe'], '.4f')} (linear FE buckling, {out['mode_family']})"
-                f"{change('delta_b')}; {C.fmt(out['delta_b_spring'], '.4f')} (spring model "
-                "with these constants)",
+                f"{change('delta_b')}; "
+                + (
+                    f"{out['delta_b_spring']:.4f} (spring model with these constants)"
+                    if out["delta_b_spring"] is not None
+                    else "spring model with these constants: none: "
+                    + out.get("reasons", {}).get("delta_b_spring", "no value")
+                ),
             ),
             (
                 "contact",

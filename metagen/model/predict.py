@@ -309,6 +309,12 @@ def _onset_reasons(p: ModelParams, db: float, dc: float) -> dict:
     return out
 
 
+def onset_reasons(p: ModelParams) -> dict:
+    """Why delta_b, delta_c or the paper's formulas have no value for the constants ``p``
+    (keys of :class:`Prediction`'s ``reasons``; empty where every onset exists)."""
+    return _onset_reasons(p, chain.delta_b(p), chain.delta_c(p))
+
+
 def contact_reason(theta_c: float, db: float, at: float) -> str:
     """Why a column that buckles at ``db`` has no self-contact onset: its branch reaches
     theta_c only at ``at``, at or beyond :data:`chain.ONSET_LIMIT` (or never: NaN)."""
