@@ -54,6 +54,9 @@ FLAGS = {
 }
 
 
+WHY = "none (the reason is in that point's row of map.csv)"
+
+
 def _range(flag: str, text: str | None):
     if text is None:
         return None
@@ -108,7 +111,8 @@ def _summary_rows(s: dict, grid, info: dict) -> list[tuple[str, str]]:
             (
                 "paper's design",
                 f"{'at' if p['exact'] else 'nearest grid point'} {at}: delta_b "
-                f"{C.fmt(p['delta_b'])}, delta_c {C.fmt(p['delta_c'])}, G_n sign "
+                f"{C.fmt(p['delta_b'], none=WHY)}, delta_c {C.fmt(p['delta_c'], none=WHY)}, "
+                "G_n sign "
                 f"{p['G_n_sign'] or 'none'}, {'printable' if p['printable'] else 'NOT printable'}",
             )
         )
