@@ -202,29 +202,34 @@ def test_mesher_failure_is_an_error_with_a_reason(monkeypatch):
 
 
 def test_a_failing_3d_mesher_falls_back_to_the_next_algorithm(monkeypatch):
-    real = fe_geometry._generate_with
+    real = fe_geometry._mesh_once
     tried = []
 
-    def hxt_fails(gmsh, size, algorithm_3d):
+    def hxt_fails(design, domain, size, carve, algorithm_3d):
         tried.append(algorithm_3d)
-        if algorithm_3d == 10:
-            raise Exception("HXT 3D mesh failed")  # what gmsh raised on a valid design
-        return real(gmsh, size, algorithm_3d)
+        if algorithm_3d == 10:  # what gmsh raised on a valid design
+            raise fe_geometry._MesherFailed("HXT 3D mesh failed")
+        return real(design, domain, size, carve, algorithm_3d)  # a fresh session, for real
 
-    monkeypatch.setattr(fe_geometry, "_generate_with", hxt_fails)
+    monkeypatch.setattr(fe_geometry, "_mesh_once", hxt_fails)
     mesh = mesh_design(Design(layers=1), REDUCED, CI_SIZE)
     assert tried == [10, 1] and mesh.info["algorithm_3d"] == "Delaunay"
     assert "HXT 3D mesh failed" in mesh.info["attempts_failed"][0]
-    assert len(mesh.tets) > 0
+    assert len(mesh.tets) > 0 and mesh.info["wall_size_repair"] == 1.0
 
 
 def test_when_every_3d_mesher_fails_the_error_names_each(monkeypatch):
-    def fails(gmsh, size, algorithm_3d):
-        raise Exception(f"failed with {algorithm_3d}")
+    seen = []
 
-    monkeypatch.setattr(fe_geometry, "_generate_with", fails)
+    def fails(design, domain, size, carve, algorithm_3d):
+        seen.append((size.curvature, algorithm_3d))
+        raise fe_geometry._MesherFailed(f"failed with {algorithm_3d}")
+
+    monkeypatch.setattr(fe_geometry, "_mesh_once", fails)  # every attempt, without gmsh
     with pytest.raises(MeshingError) as err:
         mesh_design(Design(layers=1), REDUCED, CI_SIZE)
+    assert len(seen) == len(fe_geometry.ATTEMPTS)
+    assert seen[-1][0] == pytest.approx(CI_SIZE.curvature * 0.5)  # finer walls, not coarser
     for attempt in (
         "HXT with the walls' size x1",
         "Delaunay with",
