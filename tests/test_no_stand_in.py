@@ -123,3 +123,14 @@ def test_the_harness_draws_no_contact_line_and_writes_no_nan(tmp_path, flags):
     assert "nan" not in res.output.lower()
     for f in (tmp_path / "part").glob("*.csv"):
         assert "nan" not in f.read_text().lower(), f.name
+
+
+def test_predict_and_the_rheometer_fit_one_twist_law_without_contact():
+    # without a contact onset the buckling regime is fitted to the sweep's end in both
+    from metagen.model import predict
+    from metagen.rheometer import spring
+
+    p = params_from_design(Design(a=0.0, b=0.0, c=4.2))
+    A_predict = predict(p).twist_coefficient
+    A_test = spring.summary(spring.run(p, large_steps=10))["twist_coefficient"]
+    assert A_predict == pytest.approx(A_test, rel=0.02)

@@ -22,7 +22,8 @@ from .solve import check_method, solve
 from .state import Loading
 
 ZERO_THRESHOLD = 0.005  # |G_n| / Y below this counts as "0" (~1% of the paper design's peak)
-DEFAULT_DELTAS = np.round(np.linspace(0.0, 0.25, 51), 10)
+SWEEP_TOP = 0.25  # the rheometer's pre-compressions and compression run to this (the paper's)
+DEFAULT_DELTAS = np.round(np.linspace(0.0, SWEEP_TOP, 51), 10)
 MODEL_NAME = "Ghorbani et al. spring network (Eq. 1): one column of l beams, n columns"
 ASSUMPTIONS = (
     "horizontal beams stay horizontal; the n columns deform alike (periodic around the ring)",
@@ -206,9 +207,15 @@ def _check_budget(time_budget_s, l: int) -> float:
 
 
 def buckling_end(db: float, dc: float) -> float:
-    """Where the buckling regime delta_b .. ends: at the self-contact onset, or without one
-    at :data:`chain.ONSET_LIMIT`, the end of the compressions the model covers."""
-    return dc if math.isfinite(dc) else (chain.ONSET_LIMIT if math.isfinite(db) else math.nan)
+    """Where the buckling regime delta_b .. is fitted to: the self-contact onset, or without
+    one the end of the rheometer's sweep, :data:`SWEEP_TOP` (so ``predict`` and ``test`` fit
+    the twist law over the same compressions; the square-root law is the small-tilt one),
+    or :data:`chain.ONSET_LIMIT` for a column that buckles only beyond the sweep."""
+    if math.isfinite(dc):
+        return dc
+    if not math.isfinite(db):
+        return math.nan
+    return SWEEP_TOP if db < SWEEP_TOP else chain.ONSET_LIMIT
 
 
 def _stiffness_grid(db: float, dc: float) -> tuple[np.ndarray, np.ndarray]:

@@ -22,7 +22,7 @@ from ..model import chain
 from ..model import experiments as X
 from ..model.budget import time_budget
 from ..model.params import ModelParams
-from ..model.predict import DEFAULT_DELTAS, _check_budget, buckling_end
+from ..model.predict import DEFAULT_DELTAS, SWEEP_TOP, _check_budget, buckling_end
 from ..model.solve import check_method
 
 SNAP_FACTOR = 10.0  # a tilt jump this many times a typical step's change is a snap proper
@@ -60,7 +60,7 @@ def run(
 
     with time_budget(budget_s) as budget:
         db, dc = chain.delta_b(p), chain.delta_c(p)
-        d_comp = np.round(np.linspace(0.0, 0.25, 101), 10)
+        d_comp = np.round(np.linspace(0.0, SWEEP_TOP, 101), 10)
         free = X.compression(p, d_comp, clamped=False, method=method)
         clamped = X.compression(p, d_comp, clamped=True, method=method)
         A = X.twist_fit(p, free, buckling_end(db, dc))
