@@ -43,8 +43,8 @@ class MeshStats:
     size_mm: tuple[float, float]  # (smallest, largest) target element size
     straightened: int
     volume_error: float  # (mesh volume x copies - exact) / exact
-    algorithm_3d: str = "HXT"  # gmsh's 3D algorithm that meshed it (geometry.ALGORITHMS_3D)
-    wall_size_repair: float = 1.0  # the walls' size scaled by this to mesh (SIZE_REPAIRS)
+    algorithm_3d: str = "HXT"  # gmsh's 3D algorithm that meshed it (geometry.ATTEMPTS)
+    wall_size_repair: float = 1.0  # the walls' size scaled by this to mesh (geometry.ATTEMPTS)
 
 
 @dataclass(frozen=True)
