@@ -202,16 +202,16 @@ def test_mesher_failure_is_an_error_with_a_reason(monkeypatch):
 
 
 def test_a_failing_3d_mesher_falls_back_to_the_next_algorithm(monkeypatch):
-    real = fe_geometry._mesh_once
+    real = fe_geometry._mesh_limited
     tried = []
 
-    def hxt_fails(design, domain, size, carve, algorithm_3d):
+    def hxt_fails(design, domain, size, carve, algorithm_3d, limit=None):
         tried.append(algorithm_3d)
         if algorithm_3d == 10:  # what gmsh raised on a valid design
             raise fe_geometry._MesherFailed("HXT 3D mesh failed")
         return real(design, domain, size, carve, algorithm_3d)  # a fresh session, for real
 
-    monkeypatch.setattr(fe_geometry, "_mesh_once", hxt_fails)
+    monkeypatch.setattr(fe_geometry, "_mesh_limited", hxt_fails)
     mesh = mesh_design(Design(layers=1), REDUCED, CI_SIZE)
     assert tried == [10, 1] and mesh.info["algorithm_3d"] == "Delaunay"
     assert "HXT 3D mesh failed" in mesh.info["attempts_failed"][0]
@@ -221,11 +221,11 @@ def test_a_failing_3d_mesher_falls_back_to_the_next_algorithm(monkeypatch):
 def test_when_every_3d_mesher_fails_the_error_names_each(monkeypatch):
     seen = []
 
-    def fails(design, domain, size, carve, algorithm_3d):
+    def fails(design, domain, size, carve, algorithm_3d, limit=None):
         seen.append((size.curvature, algorithm_3d))
         raise fe_geometry._MesherFailed(f"failed with {algorithm_3d}")
 
-    monkeypatch.setattr(fe_geometry, "_mesh_once", fails)  # every attempt, without gmsh
+    monkeypatch.setattr(fe_geometry, "_mesh_limited", fails)  # every attempt, without gmsh
     with pytest.raises(MeshingError) as err:
         mesh_design(Design(layers=1), REDUCED, CI_SIZE)
     assert len(seen) == len(fe_geometry.ATTEMPTS)
@@ -236,6 +236,32 @@ def test_when_every_3d_mesher_fails_the_error_names_each(monkeypatch):
         "HXT with the walls' size x0.5",
     ):
         assert attempt in str(err.value)
+
+
+def test_a_mesher_that_runs_on_is_stopped_and_the_next_attempt_tried(monkeypatch):
+    """gmsh can mesh for minutes on a hard model and cannot be interrupted from another
+    thread: each attempt runs in a forked child that is killed at the time limit."""
+    import time
+
+    def hangs(*args):
+        time.sleep(60)
+
+    monkeypatch.setattr(fe_geometry, "_mesh_once", hangs)  # runs in the child
+    monkeypatch.setattr(fe_geometry, "mesh_time_limit", lambda design, size: 0.3)
+    t0 = time.perf_counter()
+    with pytest.raises(MeshingError) as err:
+        mesh_design(Design(layers=1), REDUCED, CI_SIZE)
+    assert time.perf_counter() - t0 < 10 * len(fe_geometry.ATTEMPTS) * 0.3
+    assert str(err.value).count("did not finish within 0.3 s") == len(fe_geometry.ATTEMPTS)
+
+
+def test_the_mesh_time_limit_grows_with_the_work():
+    from metagen.fe.geometry import MESH_TIME_LIMIT_S, MeshSize, mesh_time_limit
+
+    coarse = MeshSize().scaled(1.5)
+    assert mesh_time_limit(Design(), coarse) == MESH_TIME_LIMIT_S
+    assert mesh_time_limit(Design(layers=8), MeshSize()) == 2 * MESH_TIME_LIMIT_S
+    assert mesh_time_limit(Design(), MeshSize().scaled(0.5)) > 7 * MESH_TIME_LIMIT_S
 
 
 def test_singular_solve_is_an_error_not_a_number():

@@ -449,6 +449,86 @@ def _mesh_once(design, domain, size: MeshSize, carve: bool, algorithm_3d: int):
         return _extract(gmsh, vol, groups_s), planes, z_top, z_mid
 
 
+# gmsh's mesher can run on for minutes on a hard model (the sweep over the search domain met
+# two: the surface mesher of a near-touching wall), and nothing in its API interrupts it
+# from another thread. So each attempt runs in a forked child with a time limit; an
+# attempt past it is killed and counts as a failed attempt (the next one gets its turn).
+# A normal attempt takes 2-15 s here at the coarse and default levels (4 layers); the limit
+# grows with the layers and with the element count a finer level asks for. A gmsh abort in
+# the child cannot take the caller down.
+MESH_TIME_LIMIT_S = 60.0
+
+
+def mesh_time_limit(design, size: MeshSize) -> float:
+    """Seconds one meshing attempt of ``design`` at ``size`` may take (see above)."""
+    finer = (MeshSize().h_max / size.h_max) ** 3
+    return MESH_TIME_LIMIT_S * max(1.0, design.layers / 4.0) * max(1.0, finer)
+
+
+def _mesh_limited(design, domain, size, carve, algorithm_3d, limit=None):
+    """:func:`_mesh_once` in a forked child, killed after ``limit`` seconds
+    (:func:`mesh_time_limit`): :class:`_MesherFailed` then, as for a failed attempt.
+    A plain ``os.fork`` (a Dask worker is a daemonic process, which multiprocessing does
+    not let have children); the result comes back pickled through a pipe."""
+    import os
+    import pickle
+    import select
+    import signal
+
+    limit = mesh_time_limit(design, size) if limit is None else limit
+    rfd, wfd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: mesh, send, leave without running the parent's cleanups
+        code = 0
+        try:
+            os.close(rfd)
+            try:
+                out = ("ok", _mesh_once(design, domain, size, carve, algorithm_3d))
+            except _MesherFailed as exc:
+                out = ("mesher", str(exc))
+            except MeshingError as exc:
+                out = ("meshing", str(exc))
+            except BaseException as exc:  # sent to the parent, which raises it
+                out = ("error", f"{type(exc).__name__}: {exc}")
+            data = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+            with os.fdopen(wfd, "wb") as f:
+                f.write(data)
+        except BaseException:
+            code = 1
+        finally:
+            os._exit(code)
+    os.close(wfd)
+    chunks, deadline = [], time.monotonic() + limit
+    status, payload = "mesher", f"gmsh did not finish within {limit:g} s"
+    try:
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([rfd], [], [], left)[0]:
+                break
+            chunk = os.read(rfd, 1 << 20)
+            if not chunk:  # the child closed its end: whole, or it died
+                try:
+                    status, payload = pickle.loads(b"".join(chunks))
+                except Exception:
+                    status, payload = "mesher", "gmsh stopped the meshing process"
+                break
+            chunks.append(chunk)
+    finally:
+        os.close(rfd)
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        os.waitpid(pid, 0)
+    if status == "ok":
+        return payload
+    if status == "mesher":
+        raise _MesherFailed(payload)
+    if status == "meshing":
+        raise MeshingError(payload)
+    raise MeshingError(f"meshing failed: {payload}")
+
+
 def _generate_with(gmsh, size: MeshSize, algorithm_3d: int) -> None:
     for key, val in (
         ("Mesh.MeshSizeExtendFromBoundary", 0),
@@ -513,7 +593,7 @@ def mesh_design(
     for factor, code, name in ATTEMPTS if carve else ATTEMPTS[:2]:
         trial = replace(size, curvature=size.curvature * factor)
         try:
-            raw, planes, z_top, z_mid = _mesh_once(design, domain, trial, carve, code)
+            raw, planes, z_top, z_mid = _mesh_limited(design, domain, trial, carve, code)
         except _MesherFailed as exc:
             failures.append(f"{name} with the walls' size x{factor:g}: {exc}")
             continue
