@@ -16,20 +16,42 @@ PKG = Path(__file__).resolve().parents[1] / "metagen"
 ALLOWED = {
     "errors": set(),
     "part.contour": set(),  # the contour's mathematics: everything may use it
+    "part.features": {"part.contour"},  # a design's geometric measures: everything may too
     "design": {"errors", "part.contour"},
-    "part": {"errors", "part.contour", "design"},
-    "model": {"errors", "part.contour", "design"},
-    "fe": {"errors", "part.contour", "design"},
-    "calibration": {"errors", "part.contour", "design", "model", "fe"},
-    "io": {"errors", "part.contour", "design", "part", "model", "fe"},
-    "search": {"errors", "part.contour", "design", "part", "model", "fe", "calibration", "io"},
-    "rheometer": {"errors", "part.contour", "design", "part", "model", "fe", "calibration", "io"},
+    "part": {"errors", "part.contour", "part.features", "design"},
+    "model": {"errors", "part.contour", "part.features", "design"},
+    "fe": {"errors", "part.contour", "part.features", "design"},
+    "calibration": {"errors", "part.contour", "part.features", "design", "model", "fe"},
+    "io": {"errors", "part.contour", "part.features", "design", "part", "model", "fe"},
+    "search": {
+        "errors",
+        "part.contour",
+        "part.features",
+        "design",
+        "part",
+        "model",
+        "fe",
+        "calibration",
+        "io",
+    },
+    "rheometer": {
+        "errors",
+        "part.contour",
+        "part.features",
+        "design",
+        "part",
+        "model",
+        "fe",
+        "calibration",
+        "io",
+    },
 }
 UPPER = {"api", "bench", "cli", ""}  # may import anything before them (the package root too)
 # packages a room must not load (the heavy ones, where the room has no use for them)
 EXTERNAL = {
     "design": ("trimesh", "manifold3d", "scipy", "matplotlib"),
     "part.contour": ("trimesh", "manifold3d", "scipy", "matplotlib"),
+    "part.features": ("trimesh", "manifold3d", "scipy", "matplotlib"),
     "part": ("matplotlib",),
     "model": ("trimesh", "manifold3d", "matplotlib"),
     "fe": ("trimesh", "manifold3d", "matplotlib"),
@@ -73,8 +95,8 @@ def room_of(module: str) -> str | None:
         return None
     if len(parts) == 1:
         return ""
-    if parts[1:3] == ["part", "contour"]:
-        return "part.contour"
+    if parts[1:3] in (["part", "contour"], ["part", "features"]):
+        return ".".join(parts[1:3])
     return parts[1]
 
 

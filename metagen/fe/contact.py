@@ -23,6 +23,7 @@ import numpy as np
 
 from ..design import Design
 from ..part.contour import surface_points
+from ..part.features import toothed_rows
 from .errors import FEError
 
 
@@ -84,7 +85,7 @@ def contact_geometry(design: Design, samples: int = 4000) -> ContactGeometry:
     rad = np.hypot(P[:, 0], P[:, 1])
     q = u <= 0.25 * math.pi
     ia, ib = np.flatnonzero(q)[np.argmin(rad[q])], np.flatnonzero(~q)[np.argmin(rad[~q])]
-    if not (0 < ia < i_h < ib < len(u) - 1):
+    if not toothed_rows(a, b, c, R)[0]:  # the batch's test, on its grid
         raise FEError(
             f"the contour (a = {a:g}, b = {b:g}) has no teeth between its lobes and the beams' "
             "middles, so there are no contact arms to measure; theta_c and r are the model's "
