@@ -170,8 +170,13 @@ def test_large_torsion_peaks_without_a_snap(p):
     assert big["path"].all_converged and big["path"].stable.all()
 
 
+# a column without contact arms and with soft hinges (the constants the fitted power laws
+# gave a round pore; the FE surrogate gives round pores hinges 30x stiffer, which do not snap)
+SOFT_ROUND = {"k": 1824.0, "kb": 1.267e-3, "alpha": 0.0005, "r": 2.82e-3}
+
+
 def test_a_round_pore_snaps_with_hysteresis():
-    circ = params_from_design(Design(a=0.0, b=0.0))
+    circ = params_from_design(Design(a=0.0, b=0.0)).with_overrides(**SOFT_ROUND)
     big = X.large_torsion(circ, 0.13, phi_max=2.0, steps=200)
     phi, jump, snapped = big["phi"], big["jump"], big["snapped"]
     assert jump[snapped].max() > 50 * np.median(jump[1:])  # a jump of the tilts: a snap
@@ -234,11 +239,11 @@ def test_mapping_moves_the_onsets_sensibly():
     thin = params_from_design(Design(c=4.9))  # bigger pores: thinner beams
     assert thin.k < base.k and thin.kb < base.kb
     assert chain.delta_b(thin) < chain.delta_b(base)
-    assert thin.source["extrapolation"] == []  # inside the range the mapping was fitted on
-    wide = params_from_design(Design(c=4.96)).source["extrapolation"]
-    assert wide == ["c = 4.96 (fitted 4.3 to 4.95)"]
+    assert thin.source["extrapolation"] == []  # among the FE data
+    wide = params_from_design(Design(r_outer=14.0)).source["extrapolation"]
+    assert wide == ["r_outer = 14 (the FE data has the paper's 12.5)"]
     circ = params_from_design(Design(a=0.0, b=0.0))
-    assert circ.theta_c > base.theta_c  # a round pore closes later
+    assert circ.theta_c > base.theta_c  # a round pore closes later (here: never)
 
 
 def test_the_model_refuses_columns_it_cannot_solve_in_bounded_time():

@@ -36,6 +36,21 @@ def prediction_lines(pr: dict) -> list[tuple[str, str]]:
         ("delta_b", _quantity(pr, "delta_b", ".5f", "delta_b_formula")),
         ("delta_c", _quantity(pr, "delta_c", ".5f", "delta_c_formula")),
     ]
+    band = pr.get("uncertainty") or {}
+    spans = [
+        f"{k} {band[k][0]:.4g}..{band[k][1]:.4g}" for k in ("delta_b", "delta_c") if band.get(k)
+    ]
+    if spans:
+        rows.append(
+            (
+                "band",
+                ", ".join(spans)
+                + " (90 %, the surrogate's uncertainty)"
+                + (f"; {band['note']}" if band.get("note") else ""),
+            )
+        )
+    elif band.get("why") and band.get("note"):
+        rows.append(("band", "none: " + band["note"]))
     A, A_f = pr.get("twist_coefficient"), pr.get("twist_coefficient_formula")
     if A is None:
         rows.append(("twist", "none: " + pr.get("reasons", {}).get("twist_coefficient", "")))
@@ -104,8 +119,11 @@ def predict(json_out: C.Json = False, *, opts: dict):
         from ..model import predict as model_predict
 
         resolved = C.resolve(opts)
+        from ..model.band import onset_band
+
         pr = model_predict(resolved.params, C.parse_deltas(delta), method=method).to_dict()
         C.attach_tier(pr, resolved.tier)
+        pr["uncertainty"] = onset_band(resolved.params)
         if json_out:
             from ..io.report import json_bytes
 

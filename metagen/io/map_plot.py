@@ -16,12 +16,14 @@ def map_png(
     printer_name: str = "",
     label: str = "screen map",
 ) -> bytes:
-    """Three panels over the grid: delta_b, delta_c and the sign of G_n at ``delta``; invalid
-    designs grey, the printable region's edge a black line and the mapping's fitted range
-    a dashed one on every panel, the paper's design a star at ``paper_xy`` where the plane
-    holds it. ``grid``: the map's :class:`~metagen.search.maps.Grid` (its axes' names and
-    values); ``A``: its :func:`~metagen.search.maps.arrays`. (io draws what the search
-    computed, and imports none of it.)"""
+    """Four panels over the grid: delta_b, delta_c, the sign of G_n at ``delta`` and the
+    relative width of delta_b's 90 % band; invalid designs grey, the printable region's
+    edge a black line and the edge of the FE data (where the surrogate's own uncertainty
+    says it is extrapolating) a dashed one on every panel, the paper's design a star at
+    ``paper_xy`` where the plane holds it. ``grid``: the map's
+    :class:`~metagen.search.maps.Grid` (its axes' names and values); ``A``: its
+    :func:`~metagen.search.maps.arrays`. (io draws what the search computed, and imports
+    none of it.)"""
     from matplotlib import rc_context
 
     from .plots import STYLE, _png
@@ -66,9 +68,9 @@ def _map_figure(grid, A: dict, delta: float, pp, printer_name: str, label: str):
 
     from .plots import _figure
 
-    fig, gs = _figure(15.0, 6.0, left=0.75, right=0.25, bottom=1.0, top=0.75)
-    g = gs(1, 3, wspace=0.28)
-    axes = [fig.add_subplot(g[0, k]) for k in range(3)]
+    fig, gs = _figure(20.0, 6.0, left=0.75, right=0.25, bottom=1.0, top=0.75)
+    g = gs(1, 4, wspace=0.28)
+    axes = [fig.add_subplot(g[0, k]) for k in range(4)]
     xe, ye = _edges(grid.x), _edges(grid.y)
     grey, blank = "0.62", "white"
     valid = A["valid"]
@@ -145,6 +147,17 @@ def _map_figure(grid, A: dict, delta: float, pp, printer_name: str, label: str):
     cb.ax.tick_params(length=0)
     lines(ax)
     ax.set_title(rf"sign of the Poynting modulus $G_n$ at $\delta$ = {delta:g}")
+    ax = axes[3]
+    outline(ax)
+    with np.errstate(all="ignore"):
+        width = (A["delta_b_band_hi"] - A["delta_b_band_lo"]) / A["delta_b"]
+    z = np.ma.masked_invalid(np.where(valid, width, np.nan))
+    m = cells(ax, z, cmap=colormaps["cividis"], zorder=1)
+    if not z.count():
+        m.set_clim(0.0, 1.0)
+    colorbar(m, ax, r"90 % band of $\delta_b$, width / $\delta_b$")
+    lines(ax)
+    ax.set_title(r"how far to trust $\delta_b$: the surrogate's band")
     # one legend for all three panels, under them
     handles = [
         Patch(
@@ -173,7 +186,7 @@ def _map_figure(grid, A: dict, delta: float, pp, printer_name: str, label: str):
                 color="k",
                 lw=1.1,
                 ls="--",
-                label="edge of the mapping's fitted range (outside: extrapolated)",
+                label="edge of the FE data (outside: k_b's sd above half the prior's)",
             )
         )
     if pp is not None:
@@ -191,7 +204,7 @@ def _map_figure(grid, A: dict, delta: float, pp, printer_name: str, label: str):
             )
         )
     fig.legend(
-        handles=handles, loc="lower center", ncol=3, bbox_to_anchor=(0.5, 0.01), frameon=True
+        handles=handles, loc="lower center", ncol=4, bbox_to_anchor=(0.5, 0.01), frameon=True
     )
     n_valid, n_print = int(valid.sum()), int(A["printable"].sum())
     fig.suptitle(

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..design import Design
 from ..errors import ParameterError
-from ..part.contour import curvature, hinge_gaps, lobe_tip, s_of_u
+from ..part.features import Features, toothed_rows
 
 MM = 1e-3
 MAX_MODEL_LAYERS = 200  # beams per column the model is solved and tested for (0.15 s at 200)
@@ -192,106 +192,6 @@ class ModelParams:
 
 
 # --------------------------------------------------------------------------- the mapping
-CHUNK = 96  # designs per block of the compliance grid (121 x 161 points each)
-
-
-def _axial_compliance(design: Design) -> float:
-    """Integral of dz / A(z) over one pitch of one column (1/mm): the column's axial
-    compliance per unit Young's modulus. A(z) is the material of one sector (angle 2 pi/n)
-    between the walls at height z: the integral over rho of rho times the sector's angle
-    minus the pore's. Through the cone the pore's section at (rho, z) depends on z / rho
-    only, so its angular width is tabulated once over zeta = z / rho and interpolated."""
-    d = design
-    one = [np.array([v], dtype=float) for v in (d.a, d.b, d.c, d.pores, d.r_outer, d.r_inner)]
-    return float(compliance_rows(*one, np.array([d.pitch_z], dtype=float))[0])
-
-
-def _hinge_bending(design: Design) -> float:
-    """Integral over the wall of w_h(rho)^3 (mm^4) divided by the pitch (mm): the hinge
-    ligaments' bending stiffness per unit Young's modulus (I = t w^3 / 12, hinge length ~
-    pitch). w_h scales with the radius for the vertical beams (one apex per ring)."""
-    w_out = hinge_gaps(
-        design.a, design.b, design.c, design.pores, design.r_outer, design.pitch_z, design.r_outer
-    )[0]
-    return bending_measure(w_out, design.r_outer, design.r_inner, design.pitch_z)
-
-
-def _notch_hinge(design: Design) -> float:
-    """A notch (flexure) hinge's rotational stiffness per unit Young's modulus, up to a
-    constant: t^2.5 / sqrt(R_n) (Paros and Weisbord) for the vertical beam's hinge of width t
-    at the outer surface and notch radius R_n (the contour's radius of curvature at the
-    lobe's tip), both scaling with the radius across the wall, whose depth integral gives
-    (r_o^3 - r_i^3) / (3 r_o^2)."""
-    t = hinge_gaps(
-        design.a, design.b, design.c, design.pores, design.r_outer, design.pitch_z, design.r_outer
-    )[0]
-    u = lobe_tip(design.a, design.b, design.c)
-    return float(notch_measure(t, u, design.a, design.b, design.c, design.r_outer, design.r_inner))
-
-
-def _closing_ratio(design: Design) -> float:
-    """How far the pore can close before its walls touch: the narrowest throat of the contour
-    over its widest lobe, min s / max s."""
-    return float(closing_rows(*(np.array([v]) for v in (design.a, design.b, design.c)))[0])
-
-
-def compliance_rows(a, b, c, pores, r_outer, r_inner, pitch_z) -> np.ndarray:
-    """The beams' axial compliance (:func:`_axial_compliance`) of N designs. The sampling
-    grid depends on the pore count, the radii and the pitch only, so candidates sharing those
-    share its angles and cosines, and each costs a few multiply-adds a grid point (the
-    operations of :func:`metagen.part.contour.s_of_u`)."""
-    out = np.empty(len(a))
-    key = np.stack([pores, r_outer, r_inner, pitch_z], axis=1)
-    groups, inverse = np.unique(key, axis=0, return_inverse=True)
-    for gi, (n, R, ri, p) in enumerate(groups):
-        members = np.flatnonzero(inverse.ravel() == gi)
-        n = int(n)
-        psi = np.linspace(-math.pi / n, math.pi / n, 121)[:, None]
-        zeta = np.linspace(-0.5 * p / ri, 0.5 * p / ri, 161)[None, :]
-        x = R * np.tan(psi)
-        y = zeta * np.hypot(R, x)
-        radius, u = np.hypot(x, y), np.arctan2(y, x)
-        cos4, cos8 = np.cos(4.0 * u), np.cos(8.0 * u)
-        rho = np.linspace(ri, R, 17)[:, None]
-        z = np.linspace(-0.5 * p, 0.5 * p, 161)[None, :]
-        # the sector's angle at (rho, z) is the tabulated one at zeta = z / rho: the linear
-        # interpolation's indices and weights are the same for every member of the group
-        t = (z / rho - zeta[0, 0]) / (zeta[0, 1] - zeta[0, 0])
-        i0 = np.clip(np.floor(t).astype(np.intp), 0, zeta.shape[1] - 2)
-        w = t - i0
-        for lo in range(0, len(members), CHUNK):
-            m = members[lo : lo + CHUNK]
-            A, B, C = (v[m, None, None] for v in (a, b, c))
-            inside = radius < C * ((1.0 - (A + B)) + A * cos4 + B * cos8)
-            material = (~inside).mean(axis=1) * (2.0 * math.pi / n)
-            ang = material[:, i0] * (1.0 - w) + material[:, i0 + 1] * w  # (members, rho, z)
-            area = np.trapezoid(ang * rho, rho[:, 0], axis=1)
-            out[m] = np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0], axis=1)
-    return out
-
-
-def notch_measure(t, u, a, b, c, r_outer, r_inner):
-    """The notch-hinge measure of :func:`_notch_hinge` from the outer vertical hinge's width
-    ``t`` and the lobe's tip ``u`` (floats or arrays)."""
-    curv = curvature(u, a, b, c)
-    r_n = 1.0 / np.maximum(curv, 1e-12)
-    ro, ri = r_outer, r_inner
-    return t**2.5 / np.sqrt(r_n) * (ro**3 - ri**3) / (3.0 * ro * ro)
-
-
-def closing_rows(a, b, c) -> np.ndarray:
-    """The throat over the lobe (:func:`_closing_ratio`) of N designs."""
-    u = np.linspace(0.0, math.pi / 4.0, 2001)[None, :]
-    s = s_of_u(u, a[:, None], b[:, None], c[:, None])
-    return s.min(axis=1) / s.max(axis=1)
-
-
-def bending_measure(w_out, r_outer, r_inner, pitch_z):
-    """The hinges' w^3 measure of :func:`_hinge_bending` from the outer vertical hinge's
-    width (floats or arrays)."""
-    return (w_out / r_outer) ** 3 * (r_outer**4 - r_inner**4) / 4.0 / pitch_z
-
-
 _PAPER_GEOMETRY: dict = {}
 
 
@@ -306,148 +206,135 @@ SHAPE_FIELDS = ("a", "b", "c", "pores", "r_outer", "r_inner", "pitch_z")  # what
 def _paper_geometry() -> dict:
     if not _PAPER_GEOMETRY:
         d = Design()
+        f = Features.of(d)
         _PAPER_GEOMETRY.update(
             design=d,
-            compliance=_axial_compliance(d),
-            bending=_hinge_bending(d),
-            notch=_notch_hinge(d),
-            closing=_closing_ratio(d),
+            features=f,
+            compliance=f.compliance,
+            bending=f.bending,
+            notch=f.notch,
+            closing=f.closing,
         )
     return _PAPER_GEOMETRY
 
 
-CALIBRATION_TOLERANCE = {"pores": 0.0, "r_outer": 0.1, "r_inner": 0.1}  # relative, paper's
+CALIBRATION_TOLERANCE = {"r_outer": 0.1, "r_inner": 0.1}  # relative: the FE data's radii
+
+
+def constant_rows(g: dict, f: dict) -> dict:
+    """The mapped constants of N designs (arrays) from the surrogate
+    (:mod:`metagen.model.surrogate`): k, k_b, alpha and r (SI, at the paper's Y; both
+    stiffnesses scale with Y), each log-ratio's predictive
+    sd (``sd_k`` ...), whether the contour has teeth, k_b's sd over its prior's
+    (``domain_sd``) and the first reason each design lies outside the FE data ('' inside).
+
+    ``g``: arrays of a, b, c, pores, layers, pitch_z, r_outer, r_inner; ``f``: their
+    geometric measures (:func:`metagen.part.features.feature_rows`; the batch computes them
+    vectorised). The one place the mapping is computed: the per-design path
+    (:func:`params_from_design`) calls it with its record's length-1 arrays."""
+    from .surrogate import OUTSIDE_SD, Z90, inputs, load
+
+    sur = load()
+    paper = _paper_geometry()
+    d0 = paper["design"]
+    f = {**f, **{k: np.asarray(g[k], dtype=float) for k in FEATURE_FIELDS}}
+    X = inputs(f, paper["features"].__dict__)
+    pred = sur.predict(X)
+    at_paper = np.ones(len(X), dtype=bool)
+    for k in SHAPE_FIELDS + ("layers",):
+        at_paper &= np.asarray(g[k]) == getattr(d0, k)
+    ratio = {n: np.where(at_paper, 1.0, np.exp(m)) for n, (m, _) in pred.items()}
+    toothed = toothed_rows(g["a"], g["b"], g["c"], g["r_outer"])
+    theta_c = (0.5 * math.pi - 2.0 * PAPER_ALPHA) * ratio["theta_c"]
+    alpha = 0.5 * (0.5 * math.pi - np.minimum(theta_c, 0.5 * math.pi - 1e-3))
+    # no teeth: no contact arms, so no self-contact the model can place (alpha at its floor)
+    alpha = np.where(toothed, alpha, MODEL_LIMITS["alpha"][0])
+    out = {
+        "k": PAPER_K * ratio["k"],
+        "kb": PAPER_KB * ratio["kb"],
+        "alpha": alpha,
+        "r": np.asarray(g["c"], dtype=float) * MM * (PAPER_R_MM / d0.c) * ratio["r"],
+        "toothed": toothed,
+        "domain_sd": sur.domain_sd(X),
+        "at_paper": at_paper,
+    }
+    for n, (_, sd) in pred.items():
+        out[f"sd_{n}"] = np.where(at_paper, 0.0, sd)
+    far = np.full(len(X), "", dtype=object)
+    for key, tol in CALIBRATION_TOLERANCE.items():
+        v, r = np.asarray(g[key], dtype=float), getattr(d0, key)
+        sel = (far == "") & (np.abs(v / r - 1.0) > tol + 1e-12)
+        far[sel] = [f"{key} = {x:g} (the FE data has the paper's {r:g})" for x in v[sel]]
+    sel = (far == "") & (out["domain_sd"] > OUTSIDE_SD)
+    far[sel] = [
+        f"outside the FE data: k_b known only to a factor {math.exp(Z90 * s):.2f} "
+        f"(90 %; {s / sur.processes['kb'].prior_sd():.0%} of the prior's sd)"
+        for s in out["sd_kb"][sel]
+    ]
+    out["outside"] = far
+    return out
+
+
+FEATURE_FIELDS = ("a", "b", "c", "pitch_z", "pores", "layers")
+
+
+def _rows_of(design: Design) -> dict:
+    f = Features.of(design).arrays()
+    return constant_rows(f, f)
 
 
 def extrapolation(design: Design) -> list[str]:
-    """How this design departs from where the mapping was fitted: a, b, c and pitch_z
-    outside :data:`MAPPING_FIT_RANGE` (the FE designs' spread), the pore count and radii
-    beyond the stated tolerances of the paper's (all the fitted designs had the paper's).
-    Layers and Y enter the model directly and are not extrapolations."""
-    ref = _paper_design()
-    far = []
-    for key, (lo, hi) in MAPPING_FIT_RANGE.items():
-        v = getattr(design, key)
-        if not lo - 1e-12 <= v <= hi + 1e-12:
-            far.append(f"{key} = {v:g} (fitted {lo:g} to {hi:g})")
-    for key, tol in CALIBRATION_TOLERANCE.items():
-        v, r = getattr(design, key), getattr(ref, key)
-        if abs(v / r - 1.0) > tol + 1e-12:
-            far.append(f"{key} = {v:g} (paper {r:g})")
-    return far
+    """How this design departs from the FE data the surrogate was fitted on: radii beyond
+    the stated tolerances of the paper's (every FE design had the paper's), or k_b's
+    predictive sd above :data:`~metagen.model.surrogate.OUTSIDE_SD` of its prior's (far from
+    every FE point). Y enters the model directly and is not an extrapolation."""
+    why = str(_rows_of(design)["outside"][0])
+    return [why] if why else []
 
 
-# The fitted mapping. Each constant is the paper's times exp(sum beta_i x_i), x_i the design's
-# geometric features relative to the paper's design (so the paper's design gets the paper's
-# constants exactly): x_compliance = ln(C_paper / C) (the beams' axial compliance),
-# x_bending = ln(B / B_paper) (the hinge ligaments' w^3 measure), x_closing = ln(q / q_paper)
-# (the throat over the lobe), x_notch = ln(N / N_paper) (the notch-hinge measure t^2.5 /
-# sqrt(R_n), :func:`_notch_hinge`), x_pitch = ln(pitch_z / 10.025 mm), x_a = a - a_paper (a
-# clipped to the fitted range: the exponential is not extended beyond the data). The
-# exponents are least squares, in logs, to the fe-anchored constants (the paper's constant x
-# FE(design) / FE(paper's design)) of the 31 FE-calibrated designs of docs/fe_sweep.csv;
-# `python docs/fit_mapping.py` refits them and prints MAPPING_LAWS and MAPPING_ERROR,
-# measured on the 16 designs of docs/fe_sweep_holdout.csv, which the fit never saw (k_b's
-# form was chosen among about a dozen candidates on the leave-one-out and held-out errors,
-# so its held-out figure is slightly optimistic; its leave-one-out one agrees).
-MAPPING_LAWS = {
-    "k": {"compliance": 0.8477, "bending": 0.1297, "closing": 0.5737},
-    "kb": {"notch": 0.951, "a": 2.049, "pitch": 2.3442},
-    "theta_c": {"closing": 1.7518},
-    "r": {"closing": -0.6292},
-}
-MAPPING_FIT_RANGE = {
-    "a": (-0.28, -0.12),
-    "b": (0.2, 0.34),
-    "c": (4.3, 4.95),
-    "pitch_z": (9.0, 11.5),
-}
-# Held-out error, as a factor: max(mapped / FE, FE / mapped) - 1, median and worst over the
-# designs of docs/fe_sweep_holdout.csv (theta_c and r: the toothed ones, which have contact arms).
-MAPPING_ERROR = {
-    "k": {"median": 0.048, "max": 0.233, "designs": 16},
-    "kb": {"median": 0.143, "max": 2.102, "designs": 16},
-    "theta_c": {"median": 0.028, "max": 0.063, "designs": 7},
-    "r": {"median": 0.033, "max": 0.091, "designs": 7},
-}
-MAPPING_LAW_TEXT = {
-    "k": "fitted to FE: (1 / axial compliance)^0.85 x hinge bending^0.13 x (throat / lobe)^0.57",
-    "kb": "fitted to FE: notch hinge (t^2.5 / sqrt(R_n))^0.95 x pitch^2.34 x "
-    "exp(2.05 (a - a_paper))",
-    "theta_c": "fitted to FE: (throat / lobe)^1.75",
-    "r": "fitted to FE: c x (throat / lobe)^-0.63",
-}
+def surrogate_text(name: str, sd: float) -> str:
+    from .surrogate import Z90, load
 
-
-def mapping_features(design: Design) -> dict[str, float]:
-    """The geometric features the fitted mapping uses, relative to the paper's design (all
-    zero there)."""
-    paper = _paper_geometry()
-    lo, hi = MAPPING_FIT_RANGE["a"]
-    return {
-        "compliance": math.log(paper["compliance"] / _axial_compliance(design)),
-        "bending": math.log(_hinge_bending(design) / paper["bending"]),
-        "closing": math.log(_closing_ratio(design) / paper["closing"]),
-        "a": min(max(design.a, lo), hi) - paper["design"].a,
-        "notch": math.log(_notch_hinge(design) / paper["notch"]),
-        "pitch": math.log(design.pitch_z / paper["design"].pitch_z),
-    }
-
-
-def mapped_ratios(features: dict) -> dict:
-    """Each mapped constant over the paper's, from :func:`mapping_features` (floats, or
-    arrays of them for :mod:`metagen.search.screen`)."""
-    return {
-        name: np.exp(sum(beta * features[x] for x, beta in law.items()))
-        for name, law in MAPPING_LAWS.items()
-    }
-
-
-def mapped_constants(ratios: dict, c_mm, youngs) -> dict:
-    """k, k_b, alpha and r (SI) from :func:`mapped_ratios` (floats or arrays)."""
-    theta_c = (0.5 * math.pi - 2.0 * PAPER_ALPHA) * ratios["theta_c"]
-    return {
-        "k": PAPER_K * (youngs / PAPER_Y) * ratios["k"],
-        "kb": PAPER_KB * (youngs / PAPER_Y) * ratios["kb"],
-        "alpha": 0.5 * (0.5 * math.pi - np.minimum(theta_c, 0.5 * math.pi - 1e-3)),
-        "r": c_mm * MM * ratios["r"],
-    }
+    n = load().info["designs"][name]
+    return (
+        f"surrogate: Gaussian process on {n} coarse-mesh FE designs (metagen bench fe-sweep), "
+        f"90 % band x/ {math.exp(Z90 * sd):.3f}"
+    )
 
 
 def params_from_design(design: Design, youngs: float | None = None) -> ModelParams:
     """The model for a design: n, l, a0 and the radii taken directly; k, k_b, r, alpha from
-    the fitted mapping (:data:`MAPPING_LAWS`: power laws in the beams' axial compliance, the
-    hinges' notch and bending measures, the pitch and the throat ratio, fitted to FE
-    calibrations of 31 designs; held-out error in :data:`MAPPING_ERROR`). k and k_b scale
-    with Y.
+    the surrogate (:func:`constant_rows`: Gaussian processes over the design's geometric
+    measures, fitted to coarse-mesh FE calibrations over the whole search domain), each with
+    its predictive sd in ``source["uncertainty_sd"]`` (of the log-ratio). k and k_b scale
+    with Y. A contour without teeth has no contact arms: alpha is the model's floor, so the
+    column reaches no self-contact, and the source says why.
 
-    Exact at the paper's design by construction; a design outside the fitted range is
-    labelled an extrapolation by :func:`extrapolation`.
+    Exact at the paper's design by construction (its constants are the paper's); a design
+    outside the FE data is labelled an extrapolation by :func:`extrapolation`.
     """
     y = PAPER_Y if youngs is None else youngs
     _within("youngs", y)
-    ref = _paper_design()
-    mapped = any(getattr(design, f) != getattr(ref, f) for f in SHAPE_FIELDS)
-    if mapped:
-        ratios = mapped_ratios(mapping_features(design))
-    else:
-        ratios = dict.fromkeys(MAPPING_LAWS, 1.0)  # the calibration point itself: exact
-    values = {k: float(v) for k, v in mapped_constants(ratios, design.c, y).items()}
-    far = extrapolation(design)
+    rows = _rows_of(design)
+    mapped = not bool(rows["at_paper"][0])
+    values = {
+        k: float(rows[k][0]) * (y / PAPER_Y if k in ("k", "kb") else 1.0)
+        for k in ("k", "kb", "alpha", "r")
+    }
+    why = str(rows["outside"][0])
+    sd = {n: float(rows[f"sd_{n}"][0]) for n in ("k", "kb", "theta_c", "r")}
     src = {
-        "k": MAPPING_LAW_TEXT["k"] if mapped else "paper",
-        "kb": MAPPING_LAW_TEXT["kb"] if mapped else "paper",
-        "alpha": MAPPING_LAW_TEXT["theta_c"] if mapped else "paper",
-        "r": MAPPING_LAW_TEXT["r"] if mapped else "paper",
+        "k": surrogate_text("k", sd["k"]) if mapped else "paper",
+        "kb": surrogate_text("kb", sd["kb"]) if mapped else "paper",
+        "alpha": surrogate_text("theta_c", sd["theta_c"]) if mapped else "paper",
+        "r": surrogate_text("r", sd["r"]) if mapped else "paper",
         "youngs": "paper" if youngs is None else "override",
-        "extrapolation": far,
+        "extrapolation": [why] if why else [],
     }
     if mapped:
-        src["mapping_error"] = {
-            name: f"within a factor {1 + e['median']:.2f} of FE (median), {1 + e['max']:.2f} "
-            f"(worst) on {e['designs']} designs held out of the fit"
-            for name, e in MAPPING_ERROR.items()
-        }
+        src["uncertainty_sd"] = sd
+    if not bool(rows["toothed"][0]):
+        src["alpha"] = src["r"] = NO_TEETH
     try:
         return ModelParams(
             n=design.pores,
@@ -461,6 +348,13 @@ def params_from_design(design: Design, youngs: float | None = None) -> ModelPara
         )
     except ParameterError as exc:
         raise _mapping_error(exc, values, y, youngs is not None) from exc
+
+
+NO_TEETH = (
+    "surrogate: none, the contour has no teeth between its lobes and the beams' middles, so "
+    "no contact arms; alpha is the model's floor and the column reaches no self-contact it "
+    "can place"
+)
 
 
 def _mapping_error(exc: ParameterError, values: dict, y: float, y_given: bool) -> ParameterError:

@@ -17,7 +17,7 @@ from ..errors import ParameterError
 from . import chain
 from .budget import time_budget
 from .experiments import PHI_FIT_MAX, compression, exact_limits, fixed_gap_torsion, twist_fit
-from .params import ModelParams
+from .params import MODEL_LIMITS, ModelParams
 from .solve import check_method, solve
 from .state import Loading
 
@@ -322,10 +322,20 @@ def onset_reasons(p: ModelParams) -> dict:
     return _onset_reasons(p, chain.delta_b(p), chain.delta_c(p))
 
 
+# theta_c of a contour without teeth (alpha at the model's floor: params.NO_TEETH)
+NO_TEETH_THETA_C = 0.5 * math.pi - 2.0 * MODEL_LIMITS["alpha"][0] - 1e-12
+
+
 def contact_reason(theta_c: float, db: float, at: float) -> str:
     """Why a column that buckles at ``db`` has no self-contact onset: its branch reaches
     theta_c only at ``at``, at or beyond :data:`chain.ONSET_LIMIT` (or never: NaN)."""
     tilt = f"theta_c = {theta_c:.4g} rad ({math.degrees(theta_c):.1f} degrees)"
+    if theta_c >= NO_TEETH_THETA_C:
+        return (
+            "no self-contact: the contour has no teeth between its lobes and the beams' "
+            "middles, so no contact arms, and the model's self-contact needs them (the walls "
+            "would meet only as the pore closes flat)"
+        )
     if math.isfinite(at):
         return (
             f"no self-contact below delta = {chain.ONSET_LIMIT:g}: it buckles at delta_b = "

@@ -28,6 +28,7 @@ from ..design import PAPER, Design, PrinterProfile
 from ..errors import ParameterError
 from ..io import sweep
 from ..io.sweep import Task, cell, iter_csv, read_csv, read_csv_text  # noqa: F401 (the map's API)
+from ..model.params import PAPER_Y
 
 AXES = ("a", "b", "c", "pitch_z")
 UNITS = {"a": "", "b": "", "c": "mm", "pitch_z": "mm"}
@@ -61,6 +62,8 @@ COLUMNS = (
     "delta_c",
     "G_n_sign",
     "extrapolation",
+    "delta_b_band_lo",
+    "delta_b_band_hi",
     "reason",
     "model",
 )
@@ -259,6 +262,44 @@ def _reason(valid, model_ok, invalid, model_error, has_db, has_dc, q, theta_c, d
     return ""
 
 
+def _bands(res) -> np.ndarray:
+    """The 90 % band of delta_b (N, 2) from the surrogate's uncertainty
+    (:func:`metagen.model.band.band_rows`), NaN where the model has none; the paper's own
+    design (the paper's constants) has no band."""
+    import warnings
+
+    from ..model.band import band_rows
+    from ..model.params import MM
+
+    out = np.full((len(res), 2), np.nan)
+    ok = np.flatnonzero(res.valid & res.model_ok & np.isfinite(res.delta_b))
+    if not len(ok):
+        return out
+    a0 = res.pitch_z[ok] * MM
+    ro, ri = res.r_outer[ok] * MM, res.r_inner[ok] * MM
+    sd = {k: getattr(res, f"sd_{k}")[ok] for k in ("k", "kb", "theta_c", "r")}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        b = band_rows(
+            res.k[ok],
+            res.kb[ok],
+            res.theta_c[ok],
+            res.r_mm[ok] * MM,
+            sd,
+            a0,
+            res.layers[ok] * a0,
+            0.5 * (ro + ri),
+            res.pores[ok],
+            0.5 * math.pi * (ro**4 - ri**4),
+            np.full(len(ok), PAPER_Y),
+            res.toothed[ok],
+        )["delta_b"]
+    paper = np.all(np.stack([sd[k] == 0.0 for k in sd]), axis=0)
+    b[paper] = np.nan
+    out[ok] = b
+    return out
+
+
 def _num(v):
     v = float(v)
     return v if math.isfinite(v) else None
@@ -288,6 +329,7 @@ def evaluate_points(
         printer=printer,
     )
     sign = gn_sign_at(res, delta)
+    band = _bands(res)
     rows = []
     for i in range(len(res)):
         valid, model_ok = bool(res.valid[i]), bool(res.model_ok[i])
@@ -308,6 +350,8 @@ def evaluate_points(
             delta_c=dc if known and db is not None else None,
             G_n_sign=SIGNS[int(sign[i])] if known else None,
             extrapolation=bool(res.extrapolation[i]) if valid else None,
+            delta_b_band_lo=_num(band[i, 0]) if known and db is not None else None,
+            delta_b_band_hi=_num(band[i, 1]) if known and db is not None else None,
             model=model_stamp(),
             reason=_reason(
                 valid,
@@ -448,15 +492,14 @@ def map_table(
 
 @functools.lru_cache(maxsize=2)
 def model_stamp(fe: bool = False) -> str:
-    """Which model made a row: metagen's version and a digest of the mapping's laws (and the
+    """Which model made a row: metagen's version and a digest of the surrogate (and the
     FE tier's version for an FE map), so a resumed sweep never mixes rows of two models."""
     import hashlib
-    import json
 
     from .. import __version__
-    from ..model.params import MAPPING_LAWS
+    from ..model.surrogate import digest
 
-    blob = json.dumps(MAPPING_LAWS, sort_keys=True)
+    blob = digest()
     if fe:
         from ..fe.cache import FE_VERSION
 
@@ -503,7 +546,7 @@ def run_sweep(tasks, fn, csv_path, scheduler=None, progress=None, **kw):
 
 
 # ----------------------------------------------------------------------------- the arrays
-FLOATS = ("c", "thinnest_mm", "delta_b", "delta_c")
+FLOATS = ("c", "thinnest_mm", "delta_b", "delta_c", "delta_b_band_lo", "delta_b_band_hi")
 FLAGS = ("valid", "printable", "warning", "extrapolation")
 _TRUTH = {True: True, False: False, "true": True, "false": False, None: False, "": False}
 _CODE = {"-": -1, "0": 0, "+": 1}

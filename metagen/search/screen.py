@@ -25,23 +25,10 @@ from ..design import (
     PrinterProfile,
 )
 from ..model.experiments import PHI_FIT_MAX
-from ..model.params import (
-    CALIBRATION_TOLERANCE,
-    DIMENSIONLESS_LIMITS,
-    MAPPING_FIT_RANGE,
-    MM,
-    MODEL_LIMITS,
-    PAPER_Y,
-    _paper_geometry,
-    bending_measure,
-    closing_rows,
-    compliance_rows,
-    mapped_constants,
-    mapped_ratios,
-    notch_measure,
-)
+from ..model.params import DIMENSIONLESS_LIMITS, MM, MODEL_LIMITS, PAPER_Y, constant_rows
 from ..model.predict import ZERO_THRESHOLD, closed_forms
 from ..part.contour import s_of_u
+from ..part.features import feature_rows
 
 
 @dataclass(frozen=True)
@@ -90,6 +77,13 @@ class Batch:
     lim_b: np.ndarray
     twist_coefficient: np.ndarray
     extrapolation: np.ndarray
+    outside: np.ndarray
+    toothed: np.ndarray
+    sd_k: np.ndarray
+    sd_kb: np.ndarray
+    sd_theta_c: np.ndarray
+    sd_r: np.ndarray
+    domain_sd: np.ndarray
 
     def __len__(self) -> int:
         return len(self.a)
@@ -308,36 +302,30 @@ def _model(g: dict, ok, circ_o, tip, youngs: float, phi_max: float) -> dict:
             "lim_a",
             "lim_b",
             "twist_coefficient",
+            "sd_k",
+            "sd_kb",
+            "sd_theta_c",
+            "sd_r",
+            "domain_sd",
         )
     }
+    out["toothed"] = np.zeros(N, dtype=bool)
+    outside = np.full(N, "", dtype=object)
     err = np.where(ok, "", "not a valid design").astype(object)
     idx = np.flatnonzero(ok)
     if len(idx):
         a, b, c, n, R, ri, p, l = (
             g[k][idx] for k in ("a", "b", "c", "pores", "r_outer", "r_inner", "pitch_z", "layers")
         )
-        paper = _paper_geometry()
-        d0 = paper["design"]
-        lo, hi = MAPPING_FIT_RANGE["a"]
-        feats = {
-            "compliance": np.log(paper["compliance"] / compliance_rows(a, b, c, n, R, ri, p)),
-            "bending": np.log(bending_measure(circ_o[idx], R, ri, p) / paper["bending"]),
-            "closing": np.log(closing_rows(a, b, c) / paper["closing"]),
-            "a": np.minimum(np.maximum(a, lo), hi) - d0.a,
-            "notch": np.log(notch_measure(circ_o[idx], tip[idx], a, b, c, R, ri) / paper["notch"]),
-            "pitch": np.log(p / d0.pitch_z),
-        }
-        at_paper = (
-            (a == d0.a)
-            & (b == d0.b)
-            & (c == d0.c)
-            & (n == d0.pores)
-            & (R == d0.r_outer)
-            & (ri == d0.r_inner)
-            & (p == d0.pitch_z)
-        )
-        ratio = {name: np.where(at_paper, 1.0, v) for name, v in mapped_ratios(feats).items()}
-        m = mapped_constants(ratio, c, youngs)
+        sub = {k: g[k][idx] for k in ("a", "b", "c", "pores", "layers", "pitch_z")}
+        sub.update(r_outer=R, r_inner=ri)
+        f = feature_rows(a, b, c, n, R, ri, p, circ_o[idx], tip[idx])
+        m = constant_rows(sub, f)
+        m["k"], m["kb"] = m["k"] * (youngs / PAPER_Y), m["kb"] * (youngs / PAPER_Y)
+        for name in ("sd_k", "sd_kb", "sd_theta_c", "sd_r", "domain_sd"):
+            out[name][idx] = m[name]
+        out["toothed"][idx] = m["toothed"]
+        outside[idx] = m["outside"]
         k, kb, alpha, r = m["k"], m["kb"], m["alpha"], m["r"]
         a0 = p * MM
         theta_c = 0.5 * math.pi - 2.0 * alpha  # as ModelParams.theta_c
@@ -380,15 +368,11 @@ def _model(g: dict, ok, circ_o, tip, youngs: float, phi_max: float) -> dict:
         )
         for name, v in vals.items():
             out[name][idx] = np.where(good, v, np.nan)
-    far = np.zeros(N, dtype=bool)
-    for key, (lo, hi) in MAPPING_FIT_RANGE.items():
-        far |= ~((g[key] >= lo - 1e-12) & (g[key] <= hi + 1e-12))
-    d0 = _paper_geometry()["design"]
-    for key, tol in CALIBRATION_TOLERANCE.items():
-        far |= np.abs(g[key] / getattr(d0, key) - 1.0) > tol + 1e-12
+    far = outside != ""
     out["model_ok"] = err == ""
     out["model_error"] = err.astype(str)
     out["extrapolation"] = far & ok
+    out["outside"] = outside.astype(str)
     return out
 
 

@@ -1,0 +1,121 @@
+"""How far to trust a mapped prediction: the onsets' 90 % band from the surrogate's own
+uncertainty (:mod:`metagen.model.surrogate`).
+
+Each mapped constant's log-ratio has a predictive sd; the band is the 5th to 95th
+percentile of delta_b and delta_c over a fixed set of draws of the four constants (log-normal,
+independent, the same draws for every design, so bands are deterministic and neighbouring
+designs' bands are smooth), each draw through the screen's closed forms
+(:func:`metagen.model.predict.closed_forms`). Vectorised: the map draws a band for every cell.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .params import MODEL_LIMITS, ModelParams
+from .predict import closed_forms
+
+BAND_DRAWS = 128
+PERCENTILES = (5.0, 95.0)
+
+
+def _draws() -> np.ndarray:
+    """(BAND_DRAWS, 4) standard normal draws: a scrambled Sobol set's inverse normal, fixed."""
+    from scipy.stats import norm, qmc
+
+    u = qmc.Sobol(d=4, scramble=True, seed=7).random(BAND_DRAWS)
+    return norm.ppf(np.clip(u, 1e-6, 1 - 1e-6))
+
+
+_Z: list[np.ndarray] = []
+
+
+def band_rows(k, kb, theta_c, r, sd, a0, h0, R, n, J, Y, toothed) -> dict:
+    """The onsets' band of N designs (arrays; ``sd``: dict of the four log-ratio sds).
+    Returns ``delta_b`` and ``delta_c`` as (N, 2) arrays of the band's ends (NaN where more
+    than a tenth of the draws have no such onset: the band is then not a band) and
+    ``no_onset_share`` of each, the share of draws without it."""
+    if not _Z:
+        _Z.append(_draws())
+    z = _Z[0]
+    col = lambda v: np.asarray(v, dtype=float)[:, None]  # noqa: E731
+    kk = col(k) * np.exp(col(sd["k"]) * z[None, :, 0])
+    bb = col(kb) * np.exp(col(sd["kb"]) * z[None, :, 1])
+    # no teeth: no contact arms, theta_c stays at its floor's right angle
+    tt = np.where(
+        col(toothed), col(theta_c) * np.exp(col(sd["theta_c"]) * z[None, :, 2]), col(theta_c)
+    )
+    tt = np.minimum(tt, 0.5 * math.pi - 2.0 * MODEL_LIMITS["alpha"][0])
+    rr = col(r) * np.exp(col(sd["r"]) * z[None, :, 3])
+    f = closed_forms(kk, bb, kk * rr * rr, col(a0), tt, col(h0), col(R), col(n), col(J), col(Y))
+    out = {}
+    for key in ("delta_b", "delta_c"):
+        v = f[key]
+        missing = ~np.isfinite(v)
+        share = missing.mean(axis=1)
+        with np.errstate(all="ignore"):
+            ends = (
+                np.nanpercentile(np.where(missing, np.nan, v), PERCENTILES, axis=1).T
+                if v.size
+                else np.zeros((0, 2))
+            )
+        ends[share > 0.1] = np.nan
+        out[key] = ends
+        out[f"{key}_no_onset_share"] = share
+    return out
+
+
+def onset_band(p: ModelParams) -> dict:
+    """The 90 % band of delta_b and delta_c for one design's mapped constants ``p``: each
+    [lo, hi] or None with the reason, and ``why``, how the band was made. Constants not from
+    the surrogate (the paper's, FE's, a user's) carry no surrogate uncertainty: no band."""
+    sd = p.source.get("uncertainty_sd")
+    if not sd:
+        return {
+            "delta_b": None,
+            "delta_c": None,
+            "why": "the paper's calibrated constants"
+            if p.source.get("k") == "paper"
+            else "constants not from the surrogate carry no band of its",
+        }
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: handled below
+        b = band_rows(
+            [p.k],
+            [p.kb],
+            [p.theta_c],
+            [p.r],
+            {k: [v] for k, v in sd.items()},
+            [p.a0],
+            [p.h0],
+            [p.mean_radius],
+            [p.n],
+            [p.J],
+            [p.youngs],
+            [p.alpha > MODEL_LIMITS["alpha"][0]],
+        )
+    out = {}
+    notes = []
+    toothless = p.alpha <= MODEL_LIMITS["alpha"][0]
+    for key in ("delta_b", "delta_c"):
+        if key == "delta_c" and toothless:
+            out[key] = None
+            notes.append("no delta_c: the contour has no teeth, so no contact arms")
+            continue
+        lo, hi = b[key][0]
+        share = float(b[f"{key}_no_onset_share"][0])
+        out[key] = None if not (math.isfinite(lo) and math.isfinite(hi)) else [float(lo), float(hi)]
+        if 0 < share:
+            notes.append(f"{share:.0%} of the draws have no {key}")
+    out["why"] = (
+        f"the 5th to 95th percentile of the screen's onsets over {BAND_DRAWS} draws of k, k_b, "
+        "theta_c and r from the surrogate's predictive uncertainty (a print error in the "
+        "hinges moves them further: metagen calibrate --sensitivity)"
+    )
+    if notes:
+        out["note"] = "; ".join(notes) + " (where more than a tenth have none: no band)"
+    return out
