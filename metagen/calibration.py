@@ -76,21 +76,27 @@ def _index() -> dict:
 
 
 def _remember(design: Design, level: str) -> None:
-    """Note in the cache's index that this design is calibrated (atomically)."""
+    """Note in the cache's index that this design is calibrated (atomically, and under a
+    lock: processes sharing the cache, a sweep's workers say, must not drop each other's)."""
+    import contextlib
+    import fcntl
     import json
     import tempfile
 
-    idx = _index()
-    idx[_light_key(design, level)] = True
     folder = cache_dir()
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".index-", suffix=".tmp")
-        with os.fdopen(fd, "w") as f:
-            json.dump(idx, f, sort_keys=True)
-        os.replace(tmp, _index_path())
+        with open(folder / ".index.lock", "a") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            idx = _index()
+            idx[_light_key(design, level)] = True
+            fd, tmp = tempfile.mkstemp(dir=folder, prefix=".index-", suffix=".tmp")
+            with os.fdopen(fd, "w") as f:
+                json.dump(idx, f, sort_keys=True)
+            os.replace(tmp, _index_path())
     except OSError:  # an index is only a shortcut: without it lookups import the FE tier
-        pass
+        with contextlib.suppress(NameError, OSError):
+            Path(tmp).unlink(missing_ok=True)
 
 
 def fe_calibration(

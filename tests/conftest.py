@@ -8,8 +8,15 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
-# the tests never read or fill the user's own FE cache
-os.environ["METAGEN_CACHE"] = tempfile.mkdtemp(prefix="metagen-test-cache-")
+# the tests never read or fill the user's own FE cache; the xdist workers of one run share
+# one (its entries are written atomically), so an FE calibration runs once a run
+_run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+if _run:
+    _cache = Path(tempfile.gettempdir()) / f"metagen-test-cache-{_run}"
+    _cache.mkdir(exist_ok=True)
+    os.environ["METAGEN_CACHE"] = str(_cache)
+else:
+    os.environ["METAGEN_CACHE"] = tempfile.mkdtemp(prefix="metagen-test-cache-")
 
 from metagen.api import build  # noqa: E402
 from metagen.design import Design  # noqa: E402

@@ -81,7 +81,7 @@ CASES = [
 @pytest.mark.parametrize("base", CASES, ids=["paper", "fine-beams", "random"])
 def test_round_trip_every_returned_design_meets_the_targets(base):
     targets = _known_targets(base)
-    res = search(targets, _space(base))
+    res = search(targets, _space(base), verify="none")
     assert res["reachable"], res["binding"]
     assert res["designs"] and len(res["designs"]) <= 3
     for e in res["designs"]:
@@ -127,7 +127,7 @@ def test_through_the_cli_the_json_keeps_its_keys_and_the_designs_meet(tmp_path):
 
 
 def test_an_unreachable_target_names_the_binding_constraint(tmp_path):
-    res = runner.invoke(app, ["design", "--delta-c", "0.02", "--json"])
+    res = runner.invoke(app, ["design", "--delta-c", "0.02", "--verify", "none", "--json"])
     assert res.exit_code == 1, res.output
     r = json.loads(res.output)
     assert r["reachable"] is False
@@ -146,7 +146,7 @@ def test_an_unreachable_target_names_the_binding_constraint(tmp_path):
 
 def test_min_ligament_tightens_the_printer(tmp_path):
     targets = [value_target("delta_c", "--delta-c", "0.12")]
-    res = search(targets, _space(Design()), min_ligament=0.45)
+    res = search(targets, _space(Design()), min_ligament=0.45, verify="none")
     for e in res["designs"]:
         assert e["printability"]["thinnest_mm"] >= 0.45
 
@@ -173,7 +173,9 @@ def test_min_ligament_tightens_the_printer(tmp_path):
     ],
 )
 def test_invalid_targets_exit_2_naming_the_flag(args, name, tmp_path):
-    res = runner.invoke(app, ["design", *args, "--build", "--out", str(tmp_path / "o")])
+    res = runner.invoke(
+        app, ["design", *args, "--verify", "none", "--build", "--out", str(tmp_path / "o")]
+    )
     assert res.exit_code == 2, res.output
     assert name in res.output and "Traceback" not in res.output
     assert not (tmp_path / "o").exists()
@@ -182,7 +184,7 @@ def test_invalid_targets_exit_2_naming_the_flag(args, name, tmp_path):
 def test_other_free_variables_and_fixed_ones_are_honoured():
     targets = [value_target("delta_c", "--delta-c", "0.12")]
     base = Design(pores=10, r_outer=14.0, r_inner=9.0, c=4.0)
-    res = search(targets, _space(base, free=("a", "b", "c", "pitch_z")))
+    res = search(targets, _space(base, free=("a", "b", "c", "pitch_z")), verify="none")
     assert res["reachable"]
     for e in res["designs"]:
         assert (e["design"]["pores"], e["design"]["r_outer"]) == (10, 14.0)
@@ -213,7 +215,7 @@ def _target_text():
     free=st.sampled_from(["a,b,c", "a,c", "b", "c,pitch_z", "a,b,c,layers", "zz"]),
 )
 def test_random_targets_through_the_cli_answer_without_traceback(dc, sign, free, tmp_path):
-    args = ["design", "--free", free, "--json"]
+    args = ["design", "--free", free, "--verify", "none", "--json"]
     if dc is not None:
         args += ["--delta-c", dc]
     if sign is not None:
@@ -243,7 +245,7 @@ def test_a_cached_calibration_re_predicts_the_winner_and_both_answers_are_shown(
 
     monkeypatch.setattr(cal, "params_for", fake_params_for)
     targets = [value_target("delta_c", "--delta-c", "0.12")]
-    res = search(targets, _space(Design()))
+    res = search(targets, _space(Design()), verify="none")
     e = res["designs"][0]
     assert e["calibrated"]["used"] == "fe-anchored"
     mapped, fe = e["prediction"], e["calibrated"]["prediction"]
@@ -256,7 +258,9 @@ def test_a_cached_calibration_re_predicts_the_winner_and_both_answers_are_shown(
 @pytest.fixture(scope="module")
 def delta_c_012():
     """One search (delta_c 0.12 over a, b, c, nothing calibrated) that several tests read."""
-    return search([value_target("delta_c", "--delta-c", "0.12")], _space(Design()))
+    return search(
+        [value_target("delta_c", "--delta-c", "0.12")], _space(Design()), verify="none"
+    )
 
 
 def test_without_a_calibration_the_entry_says_how_to_get_one(delta_c_012):

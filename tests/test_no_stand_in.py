@@ -79,8 +79,6 @@ def test_the_screen_and_the_design_band_hold_no_stand_in():
 def test_design_never_scores_a_delta_c_that_does_not_exist():
     # a delta_c target beyond the model's onsets is refused as input, naming the range
     res = run("design", "--delta-c", 0.7, "--verify", "none")
-    if "No such option" in res.output:  # before issue 15's --verify
-        res = run("design", "--delta-c", 0.7)
     assert res.exit_code == 2 and "(0, 0.5)" in res.output, res.output
 
 

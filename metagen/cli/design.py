@@ -5,12 +5,19 @@ from __future__ import annotations
 
 import contextlib
 import io
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from . import common as C
+
+
+class Verify(StrEnum):
+    fe = "fe"
+    none = "none"
+
 
 FIELD_FLAGS = {
     "a": "--a",
@@ -99,8 +106,15 @@ def _lines(res: dict) -> list[tuple[str, str]]:
             f"free {', '.join(s['free'])} ("
             + ", ".join(f"{k} {lo:g}..{hi:g}" for k, (lo, hi) in s["bounds"].items())
             + f"); {res['candidates_evaluated']} candidates screened, "
-            f"{res['confirmed_by_spring_model']} confirmed by the spring model, "
-            f"{res['seconds']:.2f} s ({res['seconds_per_candidate'] * 1e3:.2f} ms a candidate)",
+            f"{res['confirmed_by_spring_model']} confirmed by the spring model"
+            + (
+                f", {sum(bool(e.get('fe')) for e in res['designs'])} shown of those "
+                f"verified by FE in {s['fe_seconds']:.1f} s"
+                if s.get("fe_seconds") is not None
+                else ""
+            )
+            + f"; {res['seconds']:.2f} s in all ({res['seconds_per_candidate'] * 1e3:.2f} ms "
+            "a candidate for the cheap tier)",
         )
     )
     rows.append(("printer", f"{s['printer']}; no feature below {s['ligament_limit_mm']:g} mm"))
@@ -116,12 +130,23 @@ def _lines(res: dict) -> list[tuple[str, str]]:
                 f"{d['pores']} pores, pitch_z {d['pitch_z']:g} mm: {e['verdict']}",
             )
         )
+        cheap = e.get("cheap_tier") or e
         onsets = [f"{k} {pr[k]:.4g}" for k in ("delta_b", "delta_c") if pr[k] is not None]
-        rows.append(("  model", ", ".join(onsets) + "; G_n " + _regimes_text(pr["regimes"])))
+        rows.append(
+            (
+                "  cheap tier",
+                ", ".join(onsets)
+                + "; G_n "
+                + _regimes_text(pr["regimes"])
+                + " (surrogate constants, spring model; "
+                + ("meets every target" if cheap["meets_targets"] else "misses a target")
+                + ")",
+            )
+        )
         for key in ("delta_b", "delta_c"):
             if pr[key] is None:
                 why = pr.get("reasons", {}).get(key, "the model gives no value")
-                rows.append(("  model", f"{key} none: {why}"))
+                rows.append(("  cheap tier", f"{key} none: {why}"))
         band = e.get("uncertainty") or {}
         spans = [
             f"{k} {band[k][0]:.3g}..{band[k][1]:.3g}" for k in ("delta_b", "delta_c") if band.get(k)
@@ -130,44 +155,67 @@ def _lines(res: dict) -> list[tuple[str, str]]:
             rows.append(
                 (
                     "  band",
-                    ", ".join(spans) + " with the mapped constants off by their median "
-                    "held-out error" + (f" ({band['note']})" if band.get("note") else ""),
+                    ", ".join(spans)
+                    + " (90 %, from the surrogate's uncertainty)"
+                    + (f" ({band['note']})" if band.get("note") else ""),
                 )
             )
-        rows.append(
-            (
-                "  margins",
-                ", ".join(f"{k} {m['margin']:.2f}" for k, m in e["margins"].items()),
-            )
-        )
         rows.append(("  thinnest", f"{e['printability']['thinnest_mm']:.3f} mm"))
         far = e["extrapolation"]
         rows.append(
             (
                 "  range",
-                "EXTRAPOLATION of the mapping: " + "; ".join(far)
-                if far
-                else "inside the range the mapping was fitted on",
+                "EXTRAPOLATION: " + "; ".join(far) if far else "inside the FE data",
             )
         )
         rows += [("  warning", w) for w in e["printability"]["warnings"]]
-        cal = e.get("calibrated") or {}
-        if cal.get("used"):
-            cm = cal["prediction"]
+        fe = e.get("fe")
+        if fe and fe.get("prediction"):
+            cm = fe["prediction"]
+            cal = fe.get("calibration") or {}
             rows.append(
                 (
-                    "  fe-anchored",
+                    "  FE-verified",
                     f"delta_b {C.fmt(cm['delta_b'], '.4g')}, delta_c "
-                    f"{C.fmt(cm['delta_c'], '.4g')} (FE-calibrated constants, cached); "
-                    + ", ".join(
-                        f"{k} {m['margin']:.2f} ({'met' if m['met'] else 'MISSED'})"
-                        for k, m in cal["margins"].items()
-                    ),
+                    f"{C.fmt(cm['delta_c'], '.4g')}; G_n {_regimes_text(cm['regimes'])} "
+                    "(fe-anchored constants, spring model)",
                 )
             )
             for key in ("delta_b", "delta_c"):
                 if cm.get(key) is None and cm.get("reasons", {}).get(key):
-                    rows.append(("  fe-anchored", f"{key} none: {cm['reasons'][key]}"))
+                    rows.append(("  FE-verified", f"{key} none: {cm['reasons'][key]}"))
+            rows.append(
+                (
+                    "  calibration",
+                    f"{cal.get('level', fe['level'])} mesh, {cal.get('mesh', {}).get('dofs', '?')} "
+                    f"dofs, {'cached' if cal.get('cached') else 'computed now'}; "
+                    + CONVERGENCE_TEXT,
+                )
+            )
+        elif fe:
+            rows.append(("  FE", "not verified: " + fe["error"]))
+        else:
+            rows.append(("  FE", "unverified (--verify none)"))
+            cal = e.get("calibrated") or {}
+            if cal.get("used"):
+                cm = cal["prediction"]
+                rows.append(
+                    (
+                        "  fe-anchored",
+                        f"delta_b {C.fmt(cm['delta_b'], '.4g')}, delta_c "
+                        f"{C.fmt(cm['delta_c'], '.4g')} (FE-calibrated constants, cached)",
+                    )
+                )
+        rows.append(
+            (
+                "  margins",
+                ", ".join(
+                    f"{k} {m['margin']:.2f} ({'met' if m['met'] else 'MISSED'})"
+                    for k, m in e["margins"].items()
+                )
+                + (" (FE-verified)" if e.get("verified") else " (cheap tier)"),
+            )
+        )
         rows.append(("  build", _command_line(d)))
     band = (res["designs"][0].get("uncertainty") or {}) if res["designs"] else {}
     wide = [
@@ -177,7 +225,7 @@ def _lines(res: dict) -> list[tuple[str, str]]:
         and band.get(t["kind"])
         and band[t["kind"]][1] - band[t["kind"]][0] > 2 * t["tol"]
     ]
-    if wide:
+    if wide and not res.get("verified"):
         calibrated = ((res["designs"][0].get("calibrated") or {}).get("used")) is not None
         then = (
             "the fe-anchored prediction above is the better estimate; print a test part"
@@ -194,9 +242,24 @@ def _lines(res: dict) -> list[tuple[str, str]]:
             )
         )
     cals = [e.get("calibrated") or {} for e in res["designs"]]
-    if cals and not any(c.get("used") for c in cals):
-        rows.append(("hint", cals[0].get("reason", "")))
+    if not res.get("verified"):
+        rows.append(
+            (
+                "UNVERIFIED",
+                "the cheap tier alone (--verify none): no FE has checked these designs; "
+                "rerun without --verify none before printing",
+            )
+        )
+        if cals and not any(c.get("used") for c in cals):
+            rows.append(("hint", cals[0].get("reason", "")))
     return rows
+
+
+CONVERGENCE_TEXT = (
+    "the coarse mesh has no coarser level to compare with: on the sweep's held-out designs "
+    "the default mesh moves k and k_b by the amounts the README states (metagen bench "
+    "fe-sweep)"
+)
 
 
 @C.with_options(C.DESIGN_OPTIONS)
@@ -247,6 +310,20 @@ def design(
     ] = None,
     top: Annotated[int, typer.Option(help="How many designs to return.", min=1, max=20)] = 3,
     seed: Annotated[int, typer.Option(help="Seed of the search (deterministic).")] = 0,
+    verify: Annotated[
+        Verify,
+        typer.Option(
+            help="fe: calibrate the best candidates by FE (coarse mesh, cached) and answer by "
+            "their fe-anchored predictions; none: the cheap tier alone, unverified."
+        ),
+    ] = "fe",
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            help="Dask scheduler address for the FE verification (default: local workers).",
+            metavar="ADDR",
+        ),
+    ] = None,
     build: Annotated[
         bool,
         typer.Option("--build", help="Write the winner's part as metagen build does.", metavar=""),
@@ -305,6 +382,8 @@ def design(
             min_ligament=min_ligament,
             top=top,
             seed=seed,
+            verify=str(verify.value if hasattr(verify, "value") else verify),
+            scheduler=scheduler,
         )
         for e in res["designs"]:  # the keys of metagen predict --json, tier included
             C.attach_tier(e["prediction"], {"requested": "mapped", "used": "mapped"})

@@ -285,7 +285,10 @@ def _cluster(engine, scheduler, client, n_workers, processes, n_tasks):
     with (
         _quiet("distributed"),
         LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=None
+            n_workers=n,
+            threads_per_worker=1,
+            processes=processes,
+            dashboard_address=":0",  # any free port: 8787 may be taken by another cluster
         ) as cluster,
         Client(cluster) as own,
     ):
@@ -333,3 +336,10 @@ def _stream(client, todo, fn, finish) -> None:
     except BaseException:
         client.cancel(futures)
         raise
+
+
+def cluster(scheduler: str | None = None, n_workers: int | None = None, n_tasks: int = 1):
+    """A Dask client for ``n_tasks`` independent tasks (a context manager): the scheduler's
+    when an address is given, else a local cluster of single-threaded process workers, one
+    a core up to ``n_tasks``. The same cluster :func:`run_sweep` runs on."""
+    return _cluster("dask", scheduler, None, n_workers, True, n_tasks)

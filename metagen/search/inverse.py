@@ -468,7 +468,7 @@ def _verdict(margins: dict, targets: list[Target], pr: dict, far: bool, warns: l
     if warns:
         text += f"; {len(warns)} printer warning{'s' if len(warns) > 1 else ''}"
     if far:
-        text += "; outside the mapping's fitted range (an extrapolation)"
+        text += "; outside the FE data the surrogate was fitted on (an extrapolation)"
     return text
 
 
@@ -503,42 +503,12 @@ def _entry(design, targets, printer, limit, screen_row, calibrated=True) -> dict
 
 
 def mapping_band(design: Design) -> dict:
-    """How far the onsets move when the mapped constants are off by the mapping's median
-    held-out error (:data:`~metagen.model.params.MAPPING_ERROR`): the screen's closed forms
-    at the corners of k, k_b and theta_c each scaled by (1 +- error)^+-1. The paper's design
-    has the paper's calibrated constants, not mapped ones: no band."""
-    import itertools
-
+    """The onsets' 90 % band from the surrogate's uncertainty
+    (:func:`metagen.model.band.onset_band`); none for the paper's calibrated constants."""
     from ..model import params_from_design
-    from ..model.params import MAPPING_ERROR
-    from ..model.predict import screen
+    from ..model.band import onset_band
 
-    p = params_from_design(design)
-    if "mapping_error" not in p.source:
-        return {"delta_b": None, "delta_c": None, "why": "the paper's calibrated constants"}
-    e = {k: 1.0 + MAPPING_ERROR[k]["median"] for k in ("k", "kb", "theta_c")}
-    corners = []
-    for fk, fb, ft in itertools.product(*([(1 / e[k], e[k]) for k in ("k", "kb", "theta_c")])):
-        theta = min(p.theta_c * ft, 0.5 * math.pi - 1e-3)
-        try:
-            corners.append(
-                p.with_overrides(k=p.k * fk, kb=p.kb * fb, alpha=0.5 * (0.5 * math.pi - theta))
-            )
-        except ParameterError:
-            continue
-    out = {}
-    for key in ("delta_b", "delta_c"):
-        vals = [r[key] for r in screen(corners)]
-        out[key] = None if any(v is None for v in vals) or not vals else [min(vals), max(vals)]
-    out["why"] = (
-        "the screen's onsets with k, k_b and theta_c each off by the mapping's median "
-        "held-out error (factors "
-        + ", ".join(f"{k} {v:.2f}" for k, v in e.items())
-        + "); a print error in the hinges moves them further (metagen calibrate --sensitivity)"
-    )
-    if any(v is None for v in (out["delta_b"], out["delta_c"])):
-        out["note"] = "at some corner the column never buckles or never reaches contact"
-    return out
+    return onset_band(params_from_design(design))
 
 
 def _calibrated(design: Design, targets: list[Target]) -> dict:
@@ -570,9 +540,17 @@ def search(
     seed: int = 0,
     confirm: int = 10,
     explain: bool = True,
+    verify: str = "fe",
+    verify_top: int = 3,
+    scheduler: str | None = None,
 ) -> dict:
     """The best designs for ``targets`` (see the module docstring): the stable JSON of
-    ``metagen design``."""
+    ``metagen design``. ``verify``: "fe" (the default) calibrates the best ``max(verify_top,
+    top)`` distinct candidates by FE (:mod:`metagen.search.verify`) and only their
+    fe-anchored predictions decide; "none" answers from the cheap tier alone, labelled
+    unverified, and never with a design outside the FE data."""
+    if verify not in VERIFY:
+        raise ParameterError("--verify", verify, "one of " + ", ".join(VERIFY))
     t0 = time.perf_counter()
     check_targets(targets)
     printer = printer or PrinterProfile()
@@ -612,10 +590,42 @@ def search(
             -e["printability"]["thinnest_mm"],
         )
     )
-    met = [e for e in entries if e["meets_targets"]]
-    shown = met[:top] if met else entries[:1]
-    for e in shown:
-        e["calibrated"] = _calibrated(Design(**e["design"]), targets)
+    fe_seconds, fe_binding = None, None
+    if verify == "fe":
+        pool = entries[: max(verify_top, top)]
+        for e in entries[len(pool) :]:
+            e["verified"] = False
+        from . import verify as fe_verify
+
+        fe_seconds = fe_verify.verify(pool, targets, scheduler=scheduler)
+        for e in pool:
+            _as_verified(e, targets)
+        pool.sort(
+            key=lambda e: (
+                not e["meets_targets"],
+                -round(e["score"], 1),
+                -e["printability"]["thinnest_mm"],
+            )
+        )
+        met = [e for e in pool if e["meets_targets"]]
+        shown = met[:top] if met else pool[:1]
+        if not met and any(e["cheap_tier"]["meets_targets"] for e in pool):
+            fe_binding = {
+                "constraint": "fe",
+                "text": f"{sum(e['cheap_tier']['meets_targets'] for e in pool)} of the "
+                f"{len(pool)} best candidates meet the targets in the cheap tier but none under "
+                "its FE calibration; the nearest verified design "
+                + (shown[0]["verdict"] if shown else "is none")
+                + "; widen the tolerances or free more variables",
+            }
+    else:
+        for e in entries:
+            e["verified"] = False
+        inside = [e for e in entries if not e["extrapolation"]]
+        met = [e for e in inside if e["meets_targets"]]
+        shown = met[:top] if met else inside[:1]
+        for e in shown:
+            e["calibrated"] = _calibrated(Design(**e["design"]), targets)
     out = {
         "designs": shown,
         "targets": [t.to_dict() for t in targets],
@@ -628,19 +638,61 @@ def search(
             "fixed": {k: v for k, v in space.fixed.items() if k not in space.free},
             "printer": printer.name,
             "ligament_limit_mm": limit,
-            "tiers": "the analytic screen (mapped constants) proposes; the spring model "
-            "(chain method, mapped constants) confirms; FE-calibrated constants re-predict "
-            "where cached",
+            "tiers": "the analytic screen (the surrogate's constants) proposes; the spring "
+            "model (chain method, the surrogate's constants) confirms; "
+            + (
+                f"the FE tier verifies the best {max(verify_top, top)} (coarse mesh, "
+                "fe-anchored constants through the spring model) and only it decides"
+                if verify == "fe"
+                else "unverified: no FE (--verify none); designs outside the FE data are "
+                "not returned"
+            ),
             "seed": seed,
+            "verify": verify,
+            "fe_seconds": fe_seconds,
         },
-        "binding": None,
+        "verified": verify == "fe",
+        "binding": fe_binding,
     }
-    if not met and explain:
+    if not met and explain and fe_binding is None:
         out["binding"] = _binding(targets, space, printer, limit, rng, shown)
         out["candidates_evaluated"] += out["binding"].pop("evaluated")
     out["seconds"] = time.perf_counter() - t0
-    out["seconds_per_candidate"] = out["seconds"] / max(out["candidates_evaluated"], 1)
+    cheap = out["seconds"] - (fe_seconds or 0.0)  # the FE verification is not per candidate
+    out["seconds_per_candidate"] = cheap / max(out["candidates_evaluated"], 1)
     return out
+
+
+VERIFY = ("fe", "none")
+
+
+def _as_verified(e: dict, targets) -> None:
+    """An entry judged by its FE verification: the cheap tier's judgement kept under
+    ``cheap_tier``, ``meets_targets``, ``margins``, ``score`` and ``verdict`` the FE's."""
+    e["cheap_tier"] = {
+        "meets_targets": e["meets_targets"],
+        "margins": e["margins"],
+        "score": e["score"],
+        "verdict": e["verdict"],
+    }
+    fe = e["fe"]
+    if not e["verified"]:
+        e["meets_targets"], e["score"] = False, -math.inf
+        e["verdict"] = "not verified: the FE tier could not calibrate it (" + fe["error"] + ")"
+        e["calibrated"] = {"used": None, "reason": fe["error"]}
+        return
+    e["meets_targets"], e["margins"] = fe["meets_targets"], fe["margins"]
+    e["score"] = fe["score"] - WARNING_COST * bool(e["printability"]["warnings"])
+    verdict = _verdict(
+        fe["margins"], targets, fe["prediction"], False, e["printability"]["warnings"]
+    )
+    e["verdict"] = verdict.replace("(model:", "(fe-anchored:") + "; FE-verified (coarse mesh)"
+    e["calibrated"] = {
+        "used": "fe-anchored",
+        "level": fe["level"],
+        "prediction": fe["prediction"],
+        "margins": fe["margins"],
+    }
 
 
 def _binding(targets, space, printer, limit, rng, nearest) -> dict:

@@ -1,0 +1,93 @@
+"""FE in the loop: the search's best candidates calibrated by the FE tier and re-predicted
+fe-anchored before an answer is given.
+
+The cheap tier (the surrogate's constants through the spring model) proposes; the FE tier
+decides. Each candidate is calibrated at the coarse mesh through the user's cache (a
+design calibrated before costs a file read), several at once on the Dask runner when more
+than one needs computing; the constants are the paper's times FE(design) / FE(paper's
+design) at that mesh, and the spring model re-predicts every target with them. A design
+meets a target only if that prediction does.
+"""
+
+from __future__ import annotations
+
+import time
+
+from ..design import Design
+from ..errors import MetagenError
+
+LEVEL = "coarse"  # the mesh FE-in-the-loop calibrates at (the surrogate's data's own)
+
+
+def _calibrate(payload: dict) -> dict:
+    """One calibration through the cache (a worker's task): what went wrong, if anything."""
+    from ..calibration import fe_calibration
+
+    d = Design(**payload["design"])
+    try:
+        fe_calibration(d, payload["level"])
+    except MetagenError as exc:
+        return {"error": str(exc)}
+    return {"error": None}
+
+
+def calibrate_all(designs: list[Design], level: str = LEVEL, scheduler: str | None = None):
+    """Calibrate every design not yet in the cache (in parallel where more than one needs
+    it, or where a scheduler is given). Returns {index: the error text} of the failures."""
+    from ..calibration import fe_calibration
+
+    todo = [i for i, d in enumerate(designs) if fe_calibration(d, level, cached_only=True) is None]
+    payloads = [{"design": designs[i].to_dict(), "level": level} for i in todo]
+    if not todo:
+        return {}
+    if len(todo) == 1 and scheduler is None:
+        results = [_calibrate(payloads[0])]
+    else:
+        from ..io.sweep import cluster
+
+        with cluster(scheduler, n_tasks=len(todo)) as client:
+            results = client.gather(client.map(_calibrate, payloads, pure=False))
+    return {i: r["error"] for i, r in zip(todo, results, strict=True) if r["error"]}
+
+
+def verify(entries: list[dict], targets, level: str = LEVEL, scheduler: str | None = None):
+    """Each entry's ``verified`` record (in place): the fe-anchored prediction and margins,
+    whether it meets every target, and the calibration's summary; or why FE could not
+    verify it. Returns the seconds spent."""
+    from ..calibration import params_for
+    from .inverse import forward
+
+    t0 = time.perf_counter()
+    designs = [Design(**e["design"]) for e in entries]
+    failed = calibrate_all(designs + [Design()], level, scheduler)
+    for i, (e, d) in enumerate(zip(entries, designs, strict=True)):
+        if i in failed or len(designs) in failed:
+            why = failed.get(i) or f"the paper's design (the anchor): {failed[len(designs)]}"
+            e["verified"] = False
+            e["fe"] = {"tier": "fe-anchored", "level": level, "error": why, "meets_targets": False}
+            continue
+        try:
+            p, info = params_for(d, "fe-anchored", level=level)
+            pr, margins = forward(d, targets, params=p)
+        except MetagenError as exc:
+            e["verified"] = False
+            e["fe"] = {
+                "tier": "fe-anchored",
+                "level": level,
+                "error": str(exc),
+                "meets_targets": False,
+            }
+            continue
+        e["verified"] = True
+        e["fe"] = {
+            "tier": "fe-anchored",
+            "level": level,
+            "prediction": pr,
+            "margins": margins,
+            "meets_targets": all(m["met"] for m in margins.values()),
+            "score": min(m["margin"] for m in margins.values()),
+            "calibration": info.get("calibration"),
+            "constants": {"k": p.k, "kb": p.kb, "alpha": p.alpha, "r": p.r},
+            "source": {k: p.source.get(k) for k in ("k", "kb", "alpha", "r")},
+        }
+    return time.perf_counter() - t0
