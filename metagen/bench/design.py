@@ -19,8 +19,9 @@ DESIGN_COMMANDS = (
 
 
 def run_design(quick: bool = False, progress=None) -> dict:
-    """``metagen design``: each README example as a fresh process (the 5 s goal is for a
-    three-variable, two-target search), its candidates and time per candidate; and the
+    """``metagen design --verify none``: each README example as a fresh process (the cheap
+    tier alone; ``--verify`` measures the FE-verified search), its candidates and time per
+    candidate; and the
     vectorised screen against the per-design path it replaced (Design + screen_designs),
     per candidate, on the same random candidates."""
     import json
@@ -36,7 +37,7 @@ def run_design(quick: bool = False, progress=None) -> dict:
         say(progress, "metagen design " + " ".join(args))
         t0 = time.perf_counter()
         out = subprocess.run(
-            [sys.executable, "-m", "metagen.cli", "design", *args, "--json"],
+            [sys.executable, "-m", "metagen.cli", "design", *args, "--verify", "none", "--json"],
             capture_output=True,
             check=False,
             text=True,
@@ -104,3 +105,123 @@ def format_design(res: dict) -> str:
         f"{s['vectorised_ms_at_8x']:.3f} ms at {8 * s['candidates']} candidates)"
     )
     return "\n".join(lines)
+
+
+# --------------------------------------------------------------------- the verified search
+TARGET_KINDS = (("delta_b", "delta_c"), ("delta_c", "gn_sign"), ("delta_b", "gn_sign"))
+
+
+def random_targets(n: int, seed: int = 0) -> list[list]:
+    """``n`` seeded target sets that the cheap tier can reach: each from a random printable
+    design's own cheap-tier prediction (a, b, c in the default bounds, the paper's other
+    fields), two targets a set, at the command's default tolerances."""
+    import numpy as np
+
+    from ..errors import MetagenError
+    from ..model import params_from_design
+    from ..model.predict import screen
+    from ..search.inverse import DEFAULT_BOUNDS, sign_target, value_target
+
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        kw = {k: float(round(rng.uniform(*DEFAULT_BOUNDS[k]), 3)) for k in ("a", "b", "c")}
+        try:
+            d = Design(**kw)
+            if d.thinnest_ligament < 0.4:  # clear of the printer's warning width
+                continue
+            r = screen([params_from_design(d)])[0]
+        except MetagenError:
+            continue
+        kinds = TARGET_KINDS[len(out) % len(TARGET_KINDS)]
+        if any(k in ("delta_b", "delta_c") and r[k] is None for k in kinds):
+            continue
+        ts = []
+        for k in kinds:
+            if k == "gn_sign":
+                at = float(round(rng.uniform(0.02, 0.2), 3))
+                sign = next(
+                    (g["G_n_sign"] for g in r["regimes"] if g["from"] <= at < (g["to"] or 1)),
+                    None,
+                )
+                if sign is None:
+                    break
+                ts.append(sign_target(f"{sign}@{at:g}"))
+            else:
+                ts.append(value_target(k, "--" + k.replace("_", "-"), f"{r[k]:.4g}"))
+        if len(ts) == 2:
+            out.append(ts)
+    return out
+
+
+def run_verify(n: int = 20, seed: int = 0, progress=None) -> dict:
+    """The FE-verified search over ``n`` random reachable target sets: how often the design
+    it returns meets its targets under its fe-anchored (coarse-mesh) prediction, and the
+    same for ``--verify none`` (its winner calibrated afterwards, to judge it), with the
+    search times. In-process searches over the default three free variables."""
+    from ..calibration import params_for
+    from ..errors import MetagenError
+    from ..search.inverse import DEFAULT_BOUNDS, Space, forward, search
+    from ..search.verify import LEVEL, calibrate_all
+
+    base = Design().to_dict()
+    fixed = {k: base[k] for k in ("pores", "layers", "pitch_z", "r_outer", "r_inner")}
+    fixed["clamp_height"] = base["clamp_height"]
+    space = Space(
+        ("a", "b", "c"),
+        {k: DEFAULT_BOUNDS[k] for k in ("a", "b", "c")},
+        fixed,
+        {"tolerance": base["tolerance"], "clamps": base["clamps"]},
+    )
+    rows = []
+    for i, ts in enumerate(random_targets(n, seed)):
+        label = "; ".join(t.label for t in ts)
+        row = {"targets": label}
+        for mode in ("fe", "none"):
+            say(progress, f"design --verify {mode}, target set {i + 1} of {n}: {label}")
+            t0 = time.perf_counter()
+            res = search(ts, space, verify=mode)
+            row[f"{mode}_seconds"] = time.perf_counter() - t0
+            row[f"{mode}_returned"] = bool(res["reachable"])
+            hit = False
+            if res["reachable"]:
+                d = Design(**res["designs"][0]["design"])
+                if mode == "none":  # judge the unverified answer by the same FE
+                    calibrate_all([d, Design()])
+                try:
+                    p, _ = params_for(d, "fe-anchored", level=LEVEL)
+                    hit = all(m["met"] for m in forward(d, ts, params=p)[1].values())
+                except MetagenError:
+                    hit = False
+            row[f"{mode}_meets_under_fe"] = hit
+        rows.append(row)
+    k = len(rows)
+    return {
+        "rows": rows,
+        "targets": k,
+        "seed": seed,
+        "verified_hit_rate": sum(r["fe_meets_under_fe"] for r in rows) / k,
+        "verified_returned": sum(r["fe_returned"] for r in rows) / k,
+        "unverified_hit_rate": sum(r["none_meets_under_fe"] for r in rows) / k,
+        "unverified_returned": sum(r["none_returned"] for r in rows) / k,
+        "median_seconds": {
+            m: sorted(r[f"{m}_seconds"] for r in rows)[k // 2] for m in ("fe", "none")
+        },
+        "goal_hit_rate": 0.9,
+    }
+
+
+def format_verify(res: dict) -> str:
+    return "\n".join(
+        [
+            f"metagen design over {res['targets']} random reachable target sets (seed "
+            f"{res['seed']}): hits = the returned design meets its targets under its "
+            "fe-anchored (coarse-mesh FE) prediction",
+            f"  --verify fe:   {res['verified_hit_rate']:.0%} of the target sets hit "
+            f"(goal {res['goal_hit_rate']:.0%}); a design returned for "
+            f"{res['verified_returned']:.0%}; median search {res['median_seconds']['fe']:.1f} s",
+            f"  --verify none: {res['unverified_hit_rate']:.0%} hit; a design returned for "
+            f"{res['unverified_returned']:.0%}; median search "
+            f"{res['median_seconds']['none']:.1f} s",
+        ]
+    )

@@ -80,61 +80,28 @@ def format_fe(res: dict) -> str:
     return "\n".join(lines)
 
 
-def fe_sweep(n: int = 32, seed: int = 0, level: str = "default", progress=None) -> list[dict]:
-    """The FE tier over a spread of valid designs (a Latin hypercube over a, b, c and pitch_z,
-    invalid draws skipped): each design's mapped and FE constants side by side, the data a
-    fitted mapping is to be fitted to. Deterministic for a seed."""
-    import numpy as np
-
-    from ..errors import MetagenError, ParameterError
-    from ..fe import analyze, contact_geometry
-    from ..model import params_from_design
-
-    rng = np.random.default_rng(seed)
-    ranges = {"a": (-0.28, -0.12), "b": (0.2, 0.34), "c": (4.3, 4.95), "pitch_z": (9.0, 11.5)}
-    rows, tries = [], 0
-    while len(rows) < n and tries < 20 * n:
-        batch = {
-            k: lo + (hi - lo) * (rng.permutation(n) + rng.random(n)) / n
-            for k, (lo, hi) in ranges.items()
-        }
-        for i in range(n):
-            if len(rows) >= n:
-                break
-            tries += 1
-            kw = {k: float(round(v[i], 4)) for k, v in batch.items()}
-            try:
-                d = Design(**kw)
-                m = params_from_design(d)
-            except ParameterError:
-                continue
-            say(progress, f"fe sweep: design {len(rows) + 1} of {n}: {kw}")
-            row = {
-                **kw,
-                "hinge_mm": d.thinnest_ligament,
-                "mapped_k_N_per_m": m.k,
-                "mapped_kb_N_m": m.kb,
-                "mapped_theta_c_rad": m.theta_c,
-            }
-            try:
-                res = analyze(d, level)
-            except MetagenError as exc:
-                rows.append({**row, "fe_error": str(exc)})
-                continue
-            row.update(
-                fe_k_N_per_m=res.k_N_per_m,
-                fe_kb_N_m=res.kb_N_m,
-                fe_Yeff_over_Y=res.Yeff_over_Y,
-                fe_Gs0_over_Y=res.Gs0_over_Y,
-                fe_delta_b=res.delta_b,
-                fe_mode_family=res.mode_family,
-                fe_dofs=res.mesh.dofs,
-                fe_seconds=res.seconds["total"],
-            )
-            try:
-                c = contact_geometry(d)
-                row.update(fe_theta_c_rad=c.theta_c, fe_arm_radius_mm=c.arm_radius_mm)
-            except MetagenError as exc:
-                row["fe_contact_error"] = str(exc)
-            rows.append(row)
-    return rows
+def format_sweep(rep: dict, folder) -> str:
+    """The FE sweep's report: its designs, and the surrogate's errors and band coverage."""
+    d = rep["designs"]
+    lines = [
+        f"FE sweep ({rep['level']} mesh): {d['space_filling']} space-filling + "
+        f"{d['adaptive']} adaptive designs fitted, {d['holdout']} held out; "
+        f"{len(d['failed'])} failed; {rep['seconds']:.0f} s",
+        f"  {'constant':<8} {'held-out median':>15} {'worst':>7} {'90% band holds':>15} "
+        f"{'LOO median':>11} {'designs':>8}",
+    ]
+    for name, h in rep["held_out"].items():
+        loo = rep["leave_one_out"].get(name, {})
+        lines.append(
+            f"  {name:<8} {h['median']:>15.1%} {h['max']:>7.1%} {h['coverage_90']:>15.0%} "
+            f"{loo.get('median', float('nan')):>11.1%} {h['designs']:>8}"
+        )
+    for name, m in rep.get("coarse_vs_default", {}).items():
+        lines.append(
+            f"  the default mesh moves {name} by {m['median']:.1%} (median), "
+            f"{m['max']:.1%} (worst) on {m['designs']} held-out designs"
+        )
+    for f in d["failed"]:
+        lines.append(f"  FAILED {f['key']}: {f['error']}")
+    lines.append(f"  surrogate.json and the CSVs in {folder}")
+    return "\n".join(lines)

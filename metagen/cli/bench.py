@@ -29,11 +29,30 @@ def bench(
     json_out: C.Json = False,
     out: C.Out = Path("out/bench"),
     designs: Annotated[
-        int, typer.Option(help="fe-sweep: how many designs (--quick: 4).", min=1, max=1000)
-    ] = 32,
-    seed: Annotated[
-        int, typer.Option(help="fe-sweep: the Latin hypercube's seed (the held-out set: 1).")
-    ] = 0,
+        int,
+        typer.Option(help="fe-sweep: space-filling designs (--quick: 4).", min=1, max=2000),
+    ] = 160,
+    holdout: Annotated[
+        int, typer.Option(help="fe-sweep: held-out designs (--quick: 2).", min=1, max=1000)
+    ] = 40,
+    adaptive: Annotated[
+        int, typer.Option(help="fe-sweep: adaptive designs (--quick: 0).", min=0, max=1000)
+    ] = 40,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            help="fe-sweep: a Dask scheduler's address (default: local workers).", metavar="ADDR"
+        ),
+    ] = None,
+    verify: Annotated[
+        bool,
+        typer.Option(
+            "--verify", help="design: the FE-verified hit rate over random targets.", metavar=""
+        ),
+    ] = False,
+    targets: Annotated[
+        int, typer.Option(help="design --verify: how many random targets.", min=1, max=500)
+    ] = 20,
 ):
     """Time the geometry (and model) against their baselines, side by side in one run."""
     with C.guard("benchmarking", {}):
@@ -74,13 +93,25 @@ def bench(
             f = result["fe"] = bench_fe.run_fe(quick=quick, progress=progress)
             blobs["fe_levels.csv"] = csv_bytes(f["rows"])
             blobs["fe_tradeoff.png"] = plots.fe_tradeoff_png(f["rows"], f["default_level"])
-        if what in (BenchWhat.design, BenchWhat.all):
+        if what in (BenchWhat.design, BenchWhat.all) and not verify:
             d = result["design"] = bench_design.run_design(quick=quick, progress=progress)
             blobs["design_commands.csv"] = csv_bytes(d["commands"])
-        if what == BenchWhat.fe_sweep:  # not part of all: minutes of FE
-            n = 4 if quick else designs
-            rows = result["fe_sweep"] = bench_fe.fe_sweep(n=n, seed=seed, progress=progress)
-            blobs["fe_sweep.csv"] = csv_bytes(rows)
+        if what == BenchWhat.design and verify:  # minutes of FE: asked for by name only
+            v = result["design_verify"] = bench_design.run_verify(
+                n=2 if quick else targets, progress=progress
+            )
+            blobs["design_verify.csv"] = csv_bytes(v["rows"])
+        if what == BenchWhat.fe_sweep:  # not part of all: an hour of FE
+            from ..search.fe_data import sweep_and_fit
+
+            result["fe_sweep"] = sweep_and_fit(
+                Path(out) / "fe_domain",
+                4 if quick else designs,
+                2 if quick else holdout,
+                0 if quick else adaptive,
+                scheduler=scheduler,
+                progress=progress,
+            )
         write_into(out, blobs)
         if json_out:
             C.echo(json_bytes(result).decode(), nl=False)
@@ -94,5 +125,7 @@ def bench(
             if "design" in result:
                 C.echo(bench_design.format_design(result["design"]))
             if "fe_sweep" in result:
-                C.echo(f"FE sweep: {len(result['fe_sweep'])} designs, one row each")
+                C.echo(bench_fe.format_sweep(result["fe_sweep"], Path(out) / "fe_domain"))
+            if "design_verify" in result:
+                C.echo(bench_design.format_verify(result["design_verify"]))
             C.echo(f"tables and charts in {out}")
