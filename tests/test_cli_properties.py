@@ -182,6 +182,37 @@ def test_the_harness_answers_any_design(tmp_path_factory, flags):
         assert not (out / "o").exists() or not any((out / "o").rglob("*.csv"))
 
 
+target_flags = st.fixed_dictionaries(
+    {},
+    optional={
+        "--delta-b": st.one_of(st.floats(0.0, 0.3).map(lambda v: f"{v:.4g}"), _num(-1, 1)),
+        "--delta-c": st.one_of(st.floats(0.0, 0.5).map(lambda v: f"{v:.4g}+-0.02"), _num(-1, 1)),
+        "--gn-sign": st.sampled_from(["+@0.1", "-@0.02", "0@0.06", "x@1", "+@nan"]),
+        "--free": st.sampled_from(["a,b,c", "a,b", "c,pitch_z", "a,layers", "pores", "zz"]),
+        "--bounds": st.sampled_from(["a=-0.3:-0.1", "c=4:5", "a=1:0", "q=0:1"]),
+    },
+)
+
+
+@settings(max_examples=3, deadline=None)
+@given(targets=target_flags, flags=st.fixed_dictionaries({}, optional=WILD))
+def test_design_answers_any_targets(tmp_path_factory, targets, flags):
+    """The cheap search (--verify none; the FE-verified one is the same search plus FE,
+    tests/test_verify.py): exit 0 with designs, 1 with the nearest, 2 for bad input."""
+    free = (targets.get("--free") or "a,b,c").split(",")
+    flags = {k: v for k, v in flags.items() if k[2:].replace("-", "_") not in free}
+    res = invoke("design", *_args(targets), *_args(flags), "--verify", "none", "--json")
+    assert res.exit_code in (0, 1, 2), res.output
+    if res.exit_code == 2:  # ours name the parameter; click's own name the option
+        assert "metagen: error:" in res.output or "Invalid value" in res.output, res.output
+        return
+    r = json.loads(res.output)
+    assert r["verified"] is False and r["reachable"] == (res.exit_code == 0)
+    for e in r["designs"]:
+        assert e["verified"] is False and not e["extrapolation"]
+    assert not any(isinstance(v, float) and not math.isfinite(v) for v in _walk(r))
+
+
 @settings(max_examples=8, deadline=None)
 @given(blob=st.binary(max_size=400), suffix=st.sampled_from([".stl", ".3mf", ".STL"]))
 def test_check_answers_any_file(tmp_path_factory, blob, suffix):

@@ -251,8 +251,10 @@ def test_a_mesher_that_runs_on_is_stopped_and_the_next_attempt_tried(monkeypatch
     t0 = time.perf_counter()
     with pytest.raises(MeshingError) as err:
         mesh_design(Design(layers=1), REDUCED, CI_SIZE)
-    assert time.perf_counter() - t0 < 10 * len(fe_geometry.ATTEMPTS) * 0.3
-    assert str(err.value).count("did not finish within 0.3 s") == len(fe_geometry.ATTEMPTS)
+    assert time.perf_counter() - t0 < 10.0
+    # HXT and Delaunay are each given the time; the finer-wall attempts would take longer
+    assert str(err.value).count("did not finish within 0.3 s") == 2
+    assert str(err.value).count("not tried (timed out)") == len(fe_geometry.ATTEMPTS) - 2
 
 
 def test_the_mesh_time_limit_grows_with_the_work():

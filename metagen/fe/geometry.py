@@ -589,12 +589,16 @@ def mesh_design(
         # hinges thinner than the level's floor still get `across` elements
         size = replace(size, h_min=min(size.h_min, thin / size.across))
     t0 = time.perf_counter()
-    failures = []
+    failures, timed_out = [], False
     for factor, code, name in ATTEMPTS if carve else ATTEMPTS[:2]:
+        if timed_out and factor < 1.0:  # finer walls only take longer: not worth the wait
+            failures.append(f"{name} with the walls' size x{factor:g}: not tried (timed out)")
+            continue
         trial = replace(size, curvature=size.curvature * factor)
         try:
             raw, planes, z_top, z_mid = _mesh_limited(design, domain, trial, carve, code)
         except _MesherFailed as exc:
+            timed_out |= "did not finish within" in str(exc)
             failures.append(f"{name} with the walls' size x{factor:g}: {exc}")
             continue
         size, algorithm = trial, name
