@@ -28,6 +28,7 @@ from ..design import Design
 from .contact import contact_geometry
 from .elasticity import RESIN, Assembler, Material
 from .errors import FEError, FESolveError
+from .forked import Forked, cores
 from .geometry import REDUCED, Domain, FEMesh, MeshSize, mesh_design
 from .results import COARSER, LEVELS, FEAnalysis, FECalibration, MeshStats, Mode  # noqa: F401
 from .solve import (
@@ -277,7 +278,8 @@ def _relative(fine: dict, coarse: dict) -> dict:
 
 def calibrate(design: Design, level: str = "default", progress=None, **kw) -> FECalibration:
     """The constants at ``level`` with their convergence against the next coarser level
-    (both meshes are run; the coarse level has no estimate). θ_c and r come from the
+    (both meshes are run, side by side in a forked child where there are two cores; the
+    coarse level has no estimate). θ_c and r come from the
     contour (:func:`~metagen.fe.contact.contact_geometry`); a contour without teeth leaves
     them None with the reason in ``contact_error``. ``progress(fraction, stage)`` as
     :func:`analyze`'s, over both analyses."""
@@ -288,13 +290,23 @@ def calibrate(design: Design, level: str = "default", progress=None, **kw) -> FE
             return None
         return lambda f, name: progress(lo + (hi - lo) * f, f"{label} mesh: {name}")
 
-    share = COARSE_SHARE if level in COARSER else 0.0
-    coarse = (
-        analyze(design, COARSER[level], progress=part(0.0, share, COARSER[level]), **kw)
-        if level in COARSER
-        else None
-    )
-    res = analyze(design, level, progress=part(share, 1.0, level), **kw)
+    side_by_side = level in COARSER and cores() >= 2
+    if side_by_side:  # the coarser level in a forked child, beside this one
+        child = Forked(lambda: analyze(design, COARSER[level], **kw))
+        res = analyze(design, level, progress=part(0.0, 1.0, level), **kw)
+        status, coarse = child.result()
+        if status == "raised":
+            raise coarse
+        if status != "ok":
+            raise FESolveError(f"the {COARSER[level]} mesh's analysis stopped ({status})")
+    else:
+        share = COARSE_SHARE if level in COARSER else 0.0
+        coarse = (
+            analyze(design, COARSER[level], progress=part(0.0, share, COARSER[level]), **kw)
+            if level in COARSER
+            else None
+        )
+        res = analyze(design, level, progress=part(share, 1.0, level), **kw)
     conv = None if coarse is None else _relative(res.quantities(), coarse.quantities())
     try:
         contact, why = contact_geometry(design), None

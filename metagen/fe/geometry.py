@@ -466,67 +466,24 @@ def mesh_time_limit(design, size: MeshSize) -> float:
 
 
 def _mesh_limited(design, domain, size, carve, algorithm_3d, limit=None):
-    """:func:`_mesh_once` in a forked child, killed after ``limit`` seconds
-    (:func:`mesh_time_limit`): :class:`_MesherFailed` then, as for a failed attempt.
-    A plain ``os.fork`` (a Dask worker is a daemonic process, which multiprocessing does
-    not let have children); the result comes back pickled through a pipe."""
-    import os
-    import pickle
-    import select
-    import signal
+    """:func:`_mesh_once` in a forked child (:class:`~metagen.fe.forked.Forked`), killed
+    after ``limit`` seconds (:func:`mesh_time_limit`): :class:`_MesherFailed` then, as for
+    a failed attempt."""
+    from .forked import Forked
 
     limit = mesh_time_limit(design, size) if limit is None else limit
-    rfd, wfd = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: mesh, send, leave without running the parent's cleanups
-        code = 0
-        try:
-            os.close(rfd)
-            try:
-                out = ("ok", _mesh_once(design, domain, size, carve, algorithm_3d))
-            except _MesherFailed as exc:
-                out = ("mesher", str(exc))
-            except MeshingError as exc:
-                out = ("meshing", str(exc))
-            except BaseException as exc:  # sent to the parent, which raises it
-                out = ("error", f"{type(exc).__name__}: {exc}")
-            data = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
-            with os.fdopen(wfd, "wb") as f:
-                f.write(data)
-        except BaseException:
-            code = 1
-        finally:
-            os._exit(code)
-    os.close(wfd)
-    chunks, deadline = [], time.monotonic() + limit
-    status, payload = "mesher", f"gmsh did not finish within {limit:g} s"
-    try:
-        while True:
-            left = deadline - time.monotonic()
-            if left <= 0 or not select.select([rfd], [], [], left)[0]:
-                break
-            chunk = os.read(rfd, 1 << 20)
-            if not chunk:  # the child closed its end: whole, or it died
-                try:
-                    status, payload = pickle.loads(b"".join(chunks))
-                except Exception:
-                    status, payload = "mesher", "gmsh stopped the meshing process"
-                break
-            chunks.append(chunk)
-    finally:
-        os.close(rfd)
-        try:
-            os.kill(pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        os.waitpid(pid, 0)
+    status, payload = Forked(lambda: _mesh_once(design, domain, size, carve, algorithm_3d)).result(
+        limit
+    )
     if status == "ok":
         return payload
-    if status == "mesher":
-        raise _MesherFailed(payload)
-    if status == "meshing":
-        raise MeshingError(payload)
-    raise MeshingError(f"meshing failed: {payload}")
+    if status == "timeout":
+        raise _MesherFailed(f"gmsh did not finish within {limit:g} s")
+    if status == "died":
+        raise _MesherFailed("gmsh stopped the meshing process")
+    if isinstance(payload, MeshingError):
+        raise payload
+    raise MeshingError(f"meshing failed: {type(payload).__name__}: {payload}")
 
 
 def _generate_with(gmsh, size: MeshSize, algorithm_3d: int) -> None:

@@ -1,0 +1,82 @@
+"""Work in a forked child: with a time limit, and beside the parent's own.
+
+gmsh's mesher cannot be interrupted from another thread, and a gmsh abort takes its process
+down; a forked child can be killed at a deadline and can die alone. The FE tier also runs
+its two mesh levels side by side this way on a machine with more than one core. A plain
+``os.fork`` (a Dask worker is a daemonic process, which multiprocessing does not let have
+children); the result, or the exception raised, comes back pickled through a pipe.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import select
+import signal
+import time
+from collections.abc import Callable
+
+
+class Forked:
+    """``fn()`` running in a forked child from construction; :meth:`result` waits for it."""
+
+    def __init__(self, fn: Callable[[], object]):
+        self._rfd, wfd = os.pipe()
+        self._pid = os.fork()
+        if self._pid == 0:  # the child: run, send, leave without the parent's cleanups
+            code = 0
+            try:
+                os.close(self._rfd)
+                try:
+                    out = ("ok", fn())
+                except BaseException as exc:  # the parent raises it
+                    out = ("raised", exc)
+                try:
+                    data = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+                except Exception as exc:  # an unpicklable result or exception
+                    data = pickle.dumps(("raised", RuntimeError(f"{type(exc).__name__}: {exc}")))
+                with os.fdopen(wfd, "wb") as f:
+                    f.write(data)
+            except BaseException:
+                code = 1
+            finally:
+                os._exit(code)
+        os.close(wfd)
+
+    def result(self, limit: float | None = None) -> tuple[str, object]:
+        """("ok", value), ("raised", exception), ("timeout", seconds) past ``limit``, or
+        ("died", None) when the child ended without a word (a crash in a C library)."""
+        chunks = []
+        deadline = None if limit is None else time.monotonic() + limit
+        out: tuple[str, object] = ("timeout", limit)
+        try:
+            while True:
+                left = None if deadline is None else deadline - time.monotonic()
+                if left is not None and left <= 0:
+                    break
+                if not select.select([self._rfd], [], [], left)[0]:
+                    break
+                chunk = os.read(self._rfd, 1 << 20)
+                if not chunk:  # the child closed its end: whole, or it died
+                    try:
+                        out = pickle.loads(b"".join(chunks))
+                    except Exception:
+                        out = ("died", None)
+                    break
+                chunks.append(chunk)
+        finally:
+            os.close(self._rfd)
+            try:
+                os.kill(self._pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            os.waitpid(self._pid, 0)
+        return out
+
+
+def cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
