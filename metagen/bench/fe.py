@@ -39,6 +39,8 @@ def run_fe(quick: bool = False, progress=None) -> dict:
                 **{f"{k}_change": abs(q[k] - ref[k]) / abs(ref[k]) for k in q},
             }
         )
+    say(progress, "fe: the sparse direct solvers on one stiffness")
+    solvers = solver_comparison()
     say(progress, "fe: a cached repeat")
     with tempfile.TemporaryDirectory() as tmp:
         # the coarse analysis just run, stored as its calibration (no second FE run)
@@ -55,7 +57,91 @@ def run_fe(quick: bool = False, progress=None) -> dict:
         "default_level": "default",
         "cached_repeat_seconds": repeat,
         "cached": hit,
+        "solvers": solvers,
     }
+
+
+def solver_comparison(level: str = "default") -> list[dict]:
+    """Each sparse direct solver this machine has, on the paper design's compression K_ff
+    at ``level`` (symmetric positive definite): factor and one solve, and the residual
+    against SuperLU's answer. SuperLU (scipy, what the tier uses) always; PARDISO
+    (pypardiso), CHOLMOD (scikit-sparse) and cholespy where installed, else the row says
+    so: a solver is adopted by this measurement, not by name."""
+    import numpy as np
+    import scipy.sparse.linalg as spla
+
+    from ..fe.elasticity import RESIN, Assembler
+    from ..fe.geometry import REDUCED, MeshSize, mesh_design
+    from ..fe.results import LEVELS
+    from ..fe.solve import Constrained, Frames, compression
+
+    d = Design()
+    mesh = mesh_design(d, REDUCED, MeshSize().scaled(LEVELS[level]))
+    frames = Frames(mesh, Assembler(mesh.nodes, mesh.tets).stiffness(RESIN))
+    c = Constrained(frames, compression(d.h0 / 2))
+    K = c.K_ff.tocsc()
+    b = np.random.default_rng(0).standard_normal(K.shape[0])
+
+    def superlu():
+        lu = spla.splu(
+            K, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+        )
+        return lu.solve
+
+    def pardiso():
+        import pypardiso
+
+        solver = pypardiso.PyPardisoSolver(mtype=2)
+        A = __import__("scipy.sparse", fromlist=["triu"]).triu(K, format="csr")
+        solver.factorize(A)
+        return lambda r: solver.solve(A, r)
+
+    def cholmod():
+        from sksparse.cholmod import cholesky
+
+        return cholesky(K)
+
+    def cholespy():
+        import cholespy as cs
+
+        coo = K.tocoo()
+        f = cs.CholeskySolverD(K.shape[0], coo.row, coo.col, coo.data, cs.MatrixType.COO)
+
+        def solve(r):
+            x = np.zeros_like(r)
+            f.solve(r, x)
+            return x
+
+        return solve
+
+    rows, ref = [], None
+    for name, make in (
+        ("SuperLU (scipy)", superlu),
+        ("PARDISO (pypardiso)", pardiso),
+        ("CHOLMOD (scikit-sparse)", cholmod),
+        ("cholespy", cholespy),
+    ):
+        try:
+            t0 = time.perf_counter()
+            solve = make()
+            t1 = time.perf_counter()
+            x = solve(b)
+            t2 = time.perf_counter()
+        except ImportError:
+            rows.append({"solver": name, "dofs": K.shape[0], "available": False})
+            continue
+        ref = x if ref is None else ref
+        rows.append(
+            {
+                "solver": name,
+                "dofs": K.shape[0],
+                "available": True,
+                "factor_seconds": t1 - t0,
+                "solve_seconds": t2 - t1,
+                "relative_difference": float(np.abs(x - ref).max() / np.abs(ref).max()),
+            }
+        )
+    return rows
 
 
 def format_fe(res: dict) -> str:
@@ -77,6 +163,15 @@ def format_fe(res: dict) -> str:
         f"  a cached repeat of the calibration: {res['cached_repeat_seconds'] * 1e3:.1f} ms "
         "(goal 0.1 s)"
     )
+    for r in res.get("solvers", []):
+        if not r["available"]:
+            lines.append(f"  solver {r['solver']}: not installed here")
+            continue
+        lines.append(
+            f"  solver {r['solver']}: factor {r['factor_seconds']:.2f} s, solve "
+            f"{r['solve_seconds']:.3f} s on {r['dofs']:,} dofs (differs from SuperLU by "
+            f"{r['relative_difference']:.1e})"
+        )
     return "\n".join(lines)
 
 

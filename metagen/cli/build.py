@@ -94,7 +94,11 @@ def _predict(resolved, predict: bool) -> dict:
     try:
         if resolved.params is None:
             return {"error": resolved.model_error}
-        return C.attach_tier(model_predict(resolved.params).to_dict(), resolved.tier)
+        from ..model.band import onset_band
+
+        pr = C.attach_tier(model_predict(resolved.params).to_dict(), resolved.tier)
+        pr["uncertainty"] = onset_band(resolved.params)
+        return pr
     except Exception as exc:  # the part is still good: say what the model could not do
         if C.DEBUG["on"]:
             raise

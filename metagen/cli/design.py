@@ -189,7 +189,7 @@ def _lines(res: dict) -> list[tuple[str, str]]:
                     "  calibration",
                     f"{cal.get('level', fe['level'])} mesh, {cal.get('mesh', {}).get('dofs', '?')} "
                     f"dofs, {'cached' if cal.get('cached') else 'computed now'}; "
-                    + CONVERGENCE_TEXT,
+                    + _convergence_text(fe.get("convergence") or {}),
                 )
             )
         elif fe:
@@ -255,11 +255,16 @@ def _lines(res: dict) -> list[tuple[str, str]]:
     return rows
 
 
-CONVERGENCE_TEXT = (
-    "the coarse mesh has no coarser level to compare with: on the sweep's held-out designs "
-    "the default mesh moves k and k_b by the amounts the README states (metagen bench "
-    "fe-sweep)"
-)
+def _convergence_text(conv: dict) -> str:
+    parts = [
+        f"{k} {conv[k]['median']:.1%} (worst {conv[k]['max']:.1%})"
+        for k in ("k", "kb", "delta_b")
+        if isinstance(conv.get(k), dict)
+    ]
+    if not parts:
+        return conv.get("why", "convergence not measured")
+    n = next(conv[k]["designs"] for k in ("k", "kb", "delta_b") if isinstance(conv.get(k), dict))
+    return "the default mesh moves " + ", ".join(parts) + f" on {n} held-out designs"
 
 
 @C.with_options(C.DESIGN_OPTIONS)

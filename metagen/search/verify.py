@@ -35,13 +35,14 @@ def calibrate_all(designs: list[Design], level: str = LEVEL, scheduler: str | No
     """Calibrate every design not yet in the cache (in parallel where more than one needs
     it, or where a scheduler is given). Returns {index: the error text} of the failures."""
     from ..calibration import fe_calibration
+    from ..fe.forked import cores
 
     todo = [i for i, d in enumerate(designs) if fe_calibration(d, level, cached_only=True) is None]
     payloads = [{"design": designs[i].to_dict(), "level": level} for i in todo]
     if not todo:
         return {}
-    if len(todo) == 1 and scheduler is None:
-        results = [_calibrate(payloads[0])]
+    if (len(todo) == 1 or cores() < 2) and scheduler is None:
+        results = [_calibrate(p) for p in payloads]
     else:
         from ..io.sweep import cluster
 
@@ -87,7 +88,24 @@ def verify(entries: list[dict], targets, level: str = LEVEL, scheduler: str | No
             "meets_targets": all(m["met"] for m in margins.values()),
             "score": min(m["margin"] for m in margins.values()),
             "calibration": info.get("calibration"),
+            "convergence": convergence(),
             "constants": {"k": p.k, "kb": p.kb, "alpha": p.alpha, "r": p.r},
             "source": {k: p.source.get(k) for k in ("k", "kb", "alpha", "r")},
         }
     return time.perf_counter() - t0
+
+
+def convergence() -> dict:
+    """How far the coarse mesh is from converged: a coarse calibration has no coarser level
+    to compare with, so this is the sweep's measure, the default mesh against the coarse on
+    held-out designs (``metagen bench fe-sweep``; median and worst relative change)."""
+    from ..model.surrogate import load
+
+    measured = load().info.get("report", {}).get("coarse_vs_default")
+    if not measured:
+        return {"why": "not measured: the shipped sweep has no default-mesh rows"}
+    return {
+        **measured,
+        "why": "the coarse mesh has no coarser level to compare with: the default mesh "
+        "against the coarse on the sweep's held-out designs (metagen bench fe-sweep)",
+    }
