@@ -163,3 +163,23 @@ def test_the_shipped_file_is_what_the_sweep_writes(shipped):
     assert rep["designs"]["space_filling"] + rep["designs"]["adaptive"] >= 200
     assert rep["designs"]["holdout"] >= 40
     assert d["info"]["anchor"]["level"] == "coarse"
+
+
+def test_conditioning_on_new_fe_points_moves_the_surrogate_there_only():
+    """FE in the loop feeds its calibrations back: at the new point the surrogate takes the
+    FE value (to its noise) and is sure of it; far away it moves much less."""
+    from metagen.model import surrogate
+    from metagen.model.params import surrogate_inputs
+
+    d = Design(a=-0.25, b=0.2, c=4.2, pitch_z=12.0, pores=7, layers=3)
+    x = surrogate_inputs(d)
+    before = params_from_design(d)
+    far = params_from_design(Design(a=-0.1, b=0.35, c=3.8))
+    y = math.log(before.kb / PAPER_KB) + 0.7  # FE says k_b is twice the surrogate's
+    with surrogate.conditioned([(x, {"kb": y})]):
+        after = params_from_design(d)
+        far_after = params_from_design(Design(a=-0.1, b=0.35, c=3.8))
+    assert math.log(after.kb / before.kb) == pytest.approx(0.7, abs=0.1)
+    assert after.source["uncertainty_sd"]["kb"] < before.source["uncertainty_sd"]["kb"]
+    assert abs(math.log(far_after.kb / far.kb)) < 0.25 * 0.7  # a design far from it
+    assert params_from_design(d).kb == before.kb  # the shipped surrogate again

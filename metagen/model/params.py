@@ -278,6 +278,14 @@ def constant_rows(g: dict, f: dict) -> dict:
 FEATURE_FIELDS = ("a", "b", "c", "pitch_z", "pores", "layers")
 
 
+def surrogate_inputs(design: Design) -> np.ndarray:
+    """The surrogate's inputs (one row) for ``design``."""
+    from .surrogate import inputs
+
+    f = Features.of(design).arrays()
+    return inputs(f, _paper_geometry()["features"].__dict__)[0]
+
+
 def _rows_of(design: Design) -> dict:
     f = Features.of(design).arrays()
     return constant_rows(f, f)

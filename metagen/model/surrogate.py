@@ -20,10 +20,11 @@ only, vectorised: the screen predicts thousands of candidates at once.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
-from dataclasses import dataclass
-from functools import lru_cache
+from dataclasses import dataclass, replace
+from functools import cached_property, lru_cache
 from importlib import resources
 
 import numpy as np
@@ -87,9 +88,13 @@ class Process:
     def mean_fn(self, X: np.ndarray) -> np.ndarray:
         return self.beta[0] + X @ self.beta[1:]
 
-    @property
+    @cached_property
     def _solved(self):
-        return _factor(self)
+        """(Cholesky factor of K + noise, K^-1 (y - mean)), once per process."""
+        K = matern52(self.X, self.X, self.lengthscale, self.signal)
+        L = np.linalg.cholesky(K + (self.noise**2 + 1e-10) * np.eye(len(self.y)))
+        alpha = np.linalg.solve(L.T, np.linalg.solve(L, self.y - self.mean_fn(self.X)))
+        return L, alpha
 
     def predict(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(mean, standard deviation) of y at inputs X (N, D): the latent function's, the
@@ -136,19 +141,6 @@ class Process:
         )
 
 
-_FACTORS: dict[int, tuple] = {}
-
-
-def _factor(p: Process):
-    key = id(p)
-    if key not in _FACTORS:
-        K = matern52(p.X, p.X, p.lengthscale, p.signal) + (p.noise**2 + 1e-10) * np.eye(len(p.y))
-        L = np.linalg.cholesky(K)
-        alpha = np.linalg.solve(L.T, np.linalg.solve(L, p.y - p.mean_fn(p.X)))
-        _FACTORS[key] = (L, alpha)
-    return _FACTORS[key]
-
-
 @dataclass(frozen=True)
 class Surrogate:
     """The fitted processes and what they were fitted on (see the module docstring)."""
@@ -182,9 +174,37 @@ def _text() -> str:
 
 
 @lru_cache(maxsize=1)
-def load() -> Surrogate:
+def shipped() -> Surrogate:
     """The shipped surrogate (package data, ``metagen/model/surrogate.json``)."""
     return from_dict(json.loads(_text()))
+
+
+_ACTIVE: list[Surrogate] = []
+
+
+def load() -> Surrogate:
+    """The surrogate in use: the shipped one, or one conditioned on new FE points inside
+    :func:`conditioned`."""
+    return _ACTIVE[-1] if _ACTIVE else shipped()
+
+
+@contextlib.contextmanager
+def conditioned(points):
+    """Within the block, the surrogate also knows ``points``: (inputs x, {constant: the FE
+    log-ratio}) pairs, e.g. the calibrations FE-in-the-loop just made. The hyperparameters
+    stay the fit's; each process only gains data (its mean there becomes the FE value, up
+    to the noise, and its neighbours move by the fitted lengths)."""
+    base = load()
+    procs = {}
+    for name, p in base.processes.items():
+        xs = [np.asarray(x, dtype=float) for x, y in points if name in y]
+        ys = [float(y[name]) for _, y in points if name in y]
+        procs[name] = replace(p, X=np.vstack([p.X, *xs]), y=np.concatenate([p.y, ys])) if xs else p
+    _ACTIVE.append(Surrogate(procs, {**base.info, "conditioned_on": len(points)}))
+    try:
+        yield
+    finally:
+        _ACTIVE.pop()
 
 
 def digest() -> str:

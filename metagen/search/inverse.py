@@ -556,65 +556,43 @@ def search(
     printer = printer or PrinterProfile()
     limit = max(printer.ligament_error, min_ligament or 0.0)
     rng = np.random.default_rng(seed)
-    batches, scores = _screen_search(targets, space, printer, limit, rng)
-    evaluated = int(scores.size)
-    allr = _concat(batches)
-    order = np.argsort(-scores)
-    entries, seen = [], set()
-    for i in order:
-        if not np.isfinite(scores[i]) or len(seen) >= confirm:
-            break
-        row = {k: allr[k][i] for k in allr}
-        design = _design_of(space, row)
-        if design is None:
-            continue
-        key = tuple(
-            (getattr(design, k) - space.bounds[k][0]) / (space.bounds[k][1] - space.bounds[k][0])
-            for k in space.free
-        )
-        if any(max(abs(x - y) for x, y in zip(key, o, strict=True)) < DISTINCT for o in seen):
-            continue  # a near-copy of one already confirmed: show the user alternatives
-        seen.add(key)
-        screen_row = {
-            k: (float(row[k]) if math.isfinite(row[k]) else None) for k in ("delta_b", "delta_c")
-        }
-        e = _entry(design, targets, printer, limit, screen_row, calibrated=False)
-        if e is not None:
-            entries.append(e)
-    # met first; then by margin, to a tenth (margins near 1 are equally good); then the
-    # thicker thinnest feature, which a print error moves the onsets least for
-    entries.sort(
-        key=lambda e: (
-            not e["meets_targets"],
-            -round(e["score"], 1),
-            -e["printability"]["thinnest_mm"],
-        )
-    )
-    fe_seconds, fe_binding = None, None
+    entries, evaluated = _propose(targets, space, printer, limit, rng, confirm)
+    fe_seconds, fe_binding, rounds = None, None, 0
     if verify == "fe":
-        pool = entries[: max(verify_top, top)]
-        for e in entries[len(pool) :]:
-            e["verified"] = False
+        from ..model import surrogate
         from . import verify as fe_verify
 
-        fe_seconds = fe_verify.verify(pool, targets, scheduler=scheduler)
-        for e in pool:
-            _as_verified(e, targets)
-        pool.sort(
-            key=lambda e: (
-                not e["meets_targets"],
-                -round(e["score"], 1),
-                -e["printability"]["thinnest_mm"],
-            )
-        )
+        n, pool, fe_seconds = max(verify_top, top), [], 0.0
+        batch = entries[:n]
+        while True:  # verify; where none meets, condition the surrogate on FE and go again
+            rounds += 1
+            fe_seconds += fe_verify.verify(batch, targets, scheduler=scheduler)
+            for e in batch:
+                _as_verified(e, targets)
+            pool += batch
+            if any(e["meets_targets"] for e in pool) or rounds >= VERIFY_ROUNDS:
+                break
+            points = fe_verify.fe_points([Design(**e["design"]) for e in pool if e["verified"]])
+            if not points:
+                break
+            with surrogate.conditioned(points):
+                more, k = _propose(targets, space, printer, limit, rng, confirm)
+            evaluated += k
+            known = [e["design"] for e in pool]
+            batch = [e for e in more if e["design"] not in known][:n]
+            if not batch:
+                break
+        for e in entries:
+            e.setdefault("verified", False)
+        pool.sort(key=_rank)
         met = [e for e in pool if e["meets_targets"]]
         shown = met[:top] if met else pool[:1]
         if not met and any(e["cheap_tier"]["meets_targets"] for e in pool):
             fe_binding = {
                 "constraint": "fe",
                 "text": f"{sum(e['cheap_tier']['meets_targets'] for e in pool)} of the "
-                f"{len(pool)} best candidates meet the targets in the cheap tier but none under "
-                "its FE calibration; the nearest verified design "
+                f"{len(pool)} candidates verified meet the targets in the cheap tier but none "
+                "under its FE calibration; the nearest verified design "
                 + (shown[0]["verdict"] if shown else "is none")
                 + "; widen the tolerances or free more variables",
             }
@@ -650,6 +628,7 @@ def search(
             "seed": seed,
             "verify": verify,
             "fe_seconds": fe_seconds,
+            "fe_rounds": rounds,
         },
         "verified": verify == "fe",
         "binding": fe_binding,
@@ -664,6 +643,46 @@ def search(
 
 
 VERIFY = ("fe", "none")
+# where no verified candidate meets the targets, the surrogate is conditioned on the FE
+# calibrations just made and the search proposes again, once: the FE tier's answers correct
+# the cheap tier exactly where the search went
+VERIFY_ROUNDS = 2
+
+
+def _rank(e: dict):
+    """Met first; then by margin, to a tenth (margins near 1 are equally good); then the
+    thicker thinnest feature, which a print error moves the onsets least for."""
+    return (not e["meets_targets"], -round(e["score"], 1), -e["printability"]["thinnest_mm"])
+
+
+def _propose(targets, space, printer, limit, rng, confirm):
+    """The screen's best ``confirm`` distinct candidates, confirmed by the spring model,
+    ranked (:func:`_rank`); and how many candidates the screen evaluated."""
+    batches, scores = _screen_search(targets, space, printer, limit, rng)
+    allr = _concat(batches)
+    entries, seen = [], set()
+    for i in np.argsort(-scores):
+        if not np.isfinite(scores[i]) or len(seen) >= confirm:
+            break
+        row = {k: allr[k][i] for k in allr}
+        design = _design_of(space, row)
+        if design is None:
+            continue
+        key = tuple(
+            (getattr(design, k) - space.bounds[k][0]) / (space.bounds[k][1] - space.bounds[k][0])
+            for k in space.free
+        )
+        if any(max(abs(x - y) for x, y in zip(key, o, strict=True)) < DISTINCT for o in seen):
+            continue  # a near-copy of one already confirmed: show the user alternatives
+        seen.add(key)
+        screen_row = {
+            k: (float(row[k]) if math.isfinite(row[k]) else None) for k in ("delta_b", "delta_c")
+        }
+        e = _entry(design, targets, printer, limit, screen_row, calibrated=False)
+        if e is not None:
+            entries.append(e)
+    entries.sort(key=_rank)
+    return entries, int(scores.size)
 
 
 def _as_verified(e: dict, targets) -> None:

@@ -109,3 +109,30 @@ def convergence() -> dict:
         "why": "the coarse mesh has no coarser level to compare with: the default mesh "
         "against the coarse on the sweep's held-out designs (metagen bench fe-sweep)",
     }
+
+
+def fe_points(designs: list[Design], level: str = LEVEL) -> list[tuple]:
+    """(surrogate inputs, {constant: log-ratio to the paper's design}) of each design's
+    cached calibration at ``level``: the data :func:`metagen.model.surrogate.conditioned`
+    takes. Designs without a cached calibration are left out."""
+    import math
+
+    from ..calibration import fe_calibration
+    from ..model.params import surrogate_inputs
+
+    ref = fe_calibration(Design(), level, cached_only=True)
+    if ref is None:
+        return []
+    r0, c0 = ref[0].result, ref[0].contact
+    out = []
+    for d in designs:
+        found = fe_calibration(d, level, cached_only=True)
+        if found is None:
+            continue
+        res, contact = found[0].result, found[0].contact
+        y = {"k": math.log(res.k_N_per_m / r0.k_N_per_m), "kb": math.log(res.kb_N_m / r0.kb_N_m)}
+        if contact is not None and c0 is not None:
+            y["theta_c"] = math.log(contact.theta_c / c0.theta_c)
+            y["r"] = math.log((contact.arm_radius_mm / d.c) / (c0.arm_radius_mm / Design().c))
+        out.append((surrogate_inputs(d), y))
+    return out
