@@ -139,23 +139,19 @@ def _fe_constants(cal, need_contact: bool = True) -> dict:
 
 
 def _mapped_contact(base, new: dict, how: dict, why: str | None) -> list[str]:
-    """A contour without teeth has no contact arms for the FE tier to measure: alpha and r
-    stay the mapping's (for a near-round pore, an alpha so small that the branch reaches
-    contact only beyond the model's onset limit, so delta_c is none with its reason), and
-    the source says so; k and k_b still come from FE. Returns the extrapolation this is:
-    the contact laws were fitted on toothed contours only, and the mapping's own range."""
+    """A contour without teeth has no contact arms for the FE tier to measure, and none for
+    the surrogate either: alpha is the model's floor (no self-contact, delta_c none with
+    that reason) and r the surrogate's, and the source says so; k and k_b still come from
+    FE. The cheap tier and the FE tier agree on the teeth (one test,
+    :func:`metagen.part.features.toothed_rows`), so this is no extrapolation; returns the
+    surrogate's own, if any."""
     reason = why or "the contour gives no contact geometry"
     for key in ("alpha", "r"):
         new[key] = getattr(base, key)
         how[key] = (
-            f"mapped ({base.source.get(key, 'the fitted mapping')}): the FE tier has no "
-            f"contact geometry for this contour: {reason}"
+            f"surrogate: none, the FE tier has no contact geometry for this contour: {reason}"
         )
-    return [
-        "alpha and r: the mapping's contact laws, fitted on toothed contours only, for a "
-        "contour without teeth",
-        *(f"alpha and r: {r}" for r in base.source.get("extrapolation", [])),
-    ]
+    return [f"alpha and r: {r}" for r in base.source.get("extrapolation", [])]
 
 
 def summary(cal, cached: bool) -> dict:

@@ -10,7 +10,8 @@ from typer.testing import CliRunner
 import metagen.calibration as tiers
 from metagen.cli import app
 from metagen.design import Design
-from metagen.model.params import PAPER_ALPHA, PAPER_K, PAPER_KB, PAPER_R_MM
+from metagen.model import predict
+from metagen.model.params import MODEL_LIMITS, PAPER_ALPHA, PAPER_K, PAPER_KB, PAPER_R_MM
 
 runner = CliRunner()
 pytest.importorskip("gmsh")
@@ -59,9 +60,10 @@ def test_anchored_constants_at_the_paper_design_are_the_papers(monkeypatch):
     assert ratio["kb"] == pytest.approx(5.4e-4 / PAPER_KB)
 
 
-def test_a_contour_without_teeth_takes_fe_stiffness_and_says_its_contact_is_mapped(monkeypatch):
-    # the FE tier measures no contact arms on a toothless contour: k and k_b still come from
-    # FE (anchored), alpha and r stay the mapping's, and the sources and the hint say so
+def test_a_contour_without_teeth_takes_fe_stiffness_and_has_no_contact(monkeypatch):
+    # the FE tier measures no contact arms on a toothless contour, nor does the surrogate
+    # give it any: k and k_b come from FE (anchored), alpha is the model's floor (no
+    # self-contact), and the sources and the hint say so
     round_ish = replace(Design(), a=-0.18, b=0.36, c=4.6)
     toothless = _Fake(2000.0, 3.0e-3, None, None)
     toothless.contact_error = "the contour has no teeth"
@@ -75,11 +77,10 @@ def test_a_contour_without_teeth_takes_fe_stiffness_and_says_its_contact_is_mapp
         assert info["used"] == "fe-anchored"
         assert p.kb == pytest.approx(PAPER_KB * 3.0e-3 / 5.4e-4)
         assert p.alpha == mapped.alpha and p.r == mapped.r
-        assert p.source["alpha"].startswith("mapped") and "no teeth" in p.source["r"]
+        assert p.alpha == MODEL_LIMITS["alpha"][0]  # the floor: no contact arms
+        assert p.source["alpha"].startswith("surrogate") and "no teeth" in p.source["r"]
         assert "no contact geometry" in info["hint"]
-        # mapped laws on a contour they were not fitted on: an extrapolation, and says why
-        assert any("toothed contours only" in r for r in p.source["extrapolation"])
-        assert any("b = 0.36" in r for r in p.source["extrapolation"])
+        assert predict(p, [0.05]).to_dict()["delta_c"] is None
 
 
 def test_anchored_constants_carry_the_fe_ratio(monkeypatch):
