@@ -258,13 +258,17 @@ def _lines(res: dict) -> list[tuple[str, str]]:
 def _convergence_text(conv: dict) -> str:
     parts = [
         f"{k} {conv[k]['median']:.1%} (worst {conv[k]['max']:.1%})"
-        for k in ("k", "kb", "delta_b")
+        for k in ("k_anchored", "kb_anchored", "delta_b")
         if isinstance(conv.get(k), dict)
     ]
     if not parts:
         return conv.get("why", "convergence not measured")
-    n = next(conv[k]["designs"] for k in ("k", "kb", "delta_b") if isinstance(conv.get(k), dict))
-    return "the default mesh moves " + ", ".join(parts) + f" on {n} held-out designs"
+    n = next(v["designs"] for v in conv.values() if isinstance(v, dict))
+    return (
+        "the default mesh moves "
+        + ", ".join(parts).replace("_anchored", " (anchored)")
+        + f" on {n} held-out designs"
+    )
 
 
 @C.with_options(C.DESIGN_OPTIONS)

@@ -296,6 +296,9 @@ def sweep_and_fit(
     }
     default = folder / "holdout-default.csv"
     if default.exists():
-        report["coarse_vs_default"] = sf.mesh_change(held, rows_of(default))
+        say("fe sweep: the paper's design at the default mesh (the anchored convergence)")
+        report["coarse_vs_default"] = sf.mesh_change(
+            held, rows_of(default), (anchor, anchor_of("default"))
+        )
     (folder / "surrogate.json").write_text(json.dumps(sf.to_dict(sur, report)))
     return report

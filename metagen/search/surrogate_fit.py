@@ -223,19 +223,33 @@ def to_dict(sur: Surrogate, report: dict | None = None) -> dict:
     }
 
 
-def mesh_change(coarse: Sequence[dict], default: Sequence[dict]) -> dict:
+def mesh_change(
+    coarse: Sequence[dict],
+    default: Sequence[dict],
+    anchors: tuple[dict, dict] | None = None,
+) -> dict:
     """How far the default mesh moves each FE quantity of the coarse rows (same keys), as
-    |default / coarse - 1|: median and worst, the coarse data's convergence."""
+    |default / coarse - 1|: median and worst, the coarse data's convergence. With
+    ``anchors`` (the paper's design at the coarse and the default mesh) also the change of
+    the anchored ratios, FE(design) / FE(paper's design), which is what the surrogate and
+    the fe-anchored constants carry (``k_anchored``, ``kb_anchored``)."""
     by_key = {r["key"]: r for r in coarse}
     out = {}
-    for col, name in (("fe_k_N_per_m", "k"), ("fe_kb_N_m", "kb"), ("fe_delta_b", "delta_b")):
-        ch = [
-            abs(float(r[col]) / float(by_key[r["key"]][col]) - 1.0)
+    cols = (("fe_k_N_per_m", "k"), ("fe_kb_N_m", "kb"), ("fe_delta_b", "delta_b"))
+    for col, name in cols:
+        pairs = [
+            (float(r[col]), float(by_key[r["key"]][col]))
             for r in default
             if r.get(col) and by_key.get(r["key"], {}).get(col)
         ]
-        if ch:
-            out[name] = {
+        if not pairs:
+            continue
+        ch = [abs(d / c - 1.0) for d, c in pairs]
+        out[name] = {"median": float(np.median(ch)), "max": float(np.max(ch)), "designs": len(ch)}
+        if anchors is not None and name in ("k", "kb"):
+            scale = anchors[0][name] / anchors[1][name]  # coarse paper / default paper
+            ch = [abs(d / c * scale - 1.0) for d, c in pairs]
+            out[f"{name}_anchored"] = {
                 "median": float(np.median(ch)),
                 "max": float(np.max(ch)),
                 "designs": len(ch),
