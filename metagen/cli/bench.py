@@ -37,7 +37,7 @@ def bench(
     ] = 40,
     adaptive: Annotated[
         int, typer.Option(help="fe-sweep: adaptive designs (--quick: 0).", min=0, max=1000)
-    ] = 40,
+    ] = 55,
     scheduler: Annotated[
         str | None,
         typer.Option(

@@ -221,7 +221,7 @@ def sweep_and_fit(
     folder,
     n_space: int = 160,
     n_holdout: int = 40,
-    n_adaptive: int = 40,
+    n_adaptive: int = 55,
     *,
     level: str = "coarse",
     scheduler: str | None = None,
@@ -262,10 +262,12 @@ def sweep_and_fit(
     first = rows_of(folder / "space-filling.csv")
     if n_adaptive:
         say("fe sweep: the first fit, to place the adaptive points")
+        failed = [sf.design_of(r) for r in first if r.get("fe_error")]
         picks = sf.pick_adaptive(
             sf.fit(first, anchor),
             [Design(**kw_) for kw_ in space_filling(12 * n_adaptive, DRAW_SEEDS["adaptive"])],
             n_adaptive,
+            failed=failed,
         )
         fields = [{f: getattr(d, f) for f in FIELDS} for d in picks]
         run(

@@ -195,13 +195,23 @@ def leave_one_out(sur: Surrogate) -> dict:
     return out
 
 
-def pick_adaptive(sur: Surrogate, pool: Sequence[Design], n: int, constant: str = "kb"):
+def pick_adaptive(
+    sur: Surrogate,
+    pool: Sequence[Design],
+    n: int,
+    constant: str = "kb",
+    failed: Sequence[Design] = (),
+):
     """``n`` designs of ``pool`` chosen one at a time where ``constant``'s process is least
     sure, each conditioned on those chosen before (a GP's variance does not depend on the
-    values, so the batch is chosen exactly, before any is calibrated)."""
+    values, so the batch is chosen exactly, before any is calibrated). Designs the FE tier
+    ``failed`` on count as known: their neighbourhood has been tried, and the picks go
+    where FE can answer."""
     p = sur.processes[constant]
     Xp = inputs(feature_table(pool), paper_features())
     Xt = p.X.copy()
+    if failed:
+        Xt = np.vstack([Xt, inputs(feature_table(list(failed)), paper_features())])
     chosen: list[int] = []
     for _ in range(min(n, len(pool))):
         K = matern52(Xt, Xt, p.lengthscale, p.signal) + (p.noise**2 + 1e-10) * np.eye(len(Xt))
