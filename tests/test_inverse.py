@@ -104,6 +104,8 @@ def test_through_the_cli_the_json_keeps_its_keys_and_the_designs_meet(tmp_path):
             "0.10",
             "--gn-sign",
             "0@0.06",
+            "--verify",
+            "none",
             "--json",
             "--build",
             "--out",

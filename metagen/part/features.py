@@ -142,7 +142,7 @@ class Features:
         return {k: np.array([v]) for k, v in self.__dict__.items()}
 
 
-TEETH_SAMPLES = 1024  # points of the quarter contour the teeth are found on
+TEETH_SAMPLES = 4000  # points of the quarter contour the teeth are found on (as the FE data)
 
 
 def toothed_rows(a, b, c, r_outer, samples: int = TEETH_SAMPLES) -> np.ndarray:
