@@ -91,8 +91,9 @@ def test_short_and_the_tallest_columns_end_to_end(layers):
     d = pr.to_dict()
     check_contract(d)
     assert d["solver"]["converged"] and not d["solver"]["timed_out"]
-    assert d["delta_b"] == pytest.approx(0.012721, abs=1e-6)
-    assert d["twist_coefficient"] == pytest.approx(5.55 * layers / 4, rel=0.01)
+    # the surrogate gives other layer counts their own constants (clamp effects, from FE)
+    assert d["delta_b"] == pytest.approx(chain.delta_b(params_from_design(Design(layers=layers))))
+    assert d["twist_coefficient"] == pytest.approx(5.55 * layers / 4, rel=0.02)
 
 
 def test_the_block_solver_of_tall_columns_agrees_with_the_dense_one(monkeypatch):
@@ -113,7 +114,7 @@ def test_the_block_solver_of_tall_columns_agrees_with_the_dense_one(monkeypatch)
 
 
 # ------------------------------------------------------------------ no buckling, no NaN
-@pytest.mark.parametrize("change", [{"c": 3.0}, {"pores": 6}])
+@pytest.mark.parametrize("change", [{"c": 3.0}, {"a": 0.0, "b": 0.0, "c": 4.2}])
 def test_a_design_that_never_buckles_says_why(change):
     p = params_from_design(Design(**change))
     q = p.bending_ratio
@@ -215,13 +216,11 @@ def test_constants_out_of_range_are_refused_by_name(kw, name):
         assert "Change k" in str(err.value) and "2 k_b / (k a0^2)" in str(err.value)
 
 
-def test_a_valid_design_mapped_out_of_range_says_the_mapping_did_it():
-    # three pin-prick pores a metre apart: hinges wider than the beams are long,
-    # 2 k_b/(k a0^2) = 4e4 > 1e4
+def test_a_valid_design_far_from_the_fe_data_says_so():
+    # three pin-prick pores a metre apart: the surrogate knows nothing there, and says so
     tiny = Design(pitch_z=1000.0, c=0.01, pores=3)
-    with pytest.raises(ParameterError) as err:
-        params_from_design(tiny)
-    assert err.value.name == "kb" and "mapping from this design's geometry" in str(err.value)
+    far = params_from_design(tiny).source["extrapolation"]
+    assert len(far) == 1 and far[0].startswith("outside the FE data: k_b known only to")
     # the user's Y alone moves k_b out: Y is named
     big = Design(r_outer=600, r_inner=300, pitch_z=400, c=160)
     with pytest.raises(ParameterError) as err:

@@ -16,7 +16,10 @@ from metagen.model import chain, params_from_design
 from metagen.model.predict import screen_designs
 from metagen.search.screen import evaluate, gn_sign_at
 
-ROUND = ["--a", 0, "--b", 0, "--c", 4.2]  # printable, buckles, no contact below 1/2
+# printable and buckles, but its contour has no teeth: no contact arms, no self-contact
+# (the FE surrogate gives the round pore hinges so stiff that it no longer buckles at all)
+NO_TEETH = {"a": -0.18, "b": 0.3, "c": 4.7}
+ROUND = ["--a", -0.18, "--b", 0.3, "--c", 4.7]
 runner = CliRunner()
 
 
@@ -24,21 +27,22 @@ def run(*args):
     return runner.invoke(app, [str(a) for a in args])
 
 
-def test_a_round_pore_has_no_self_contact_and_says_why():
-    p = params_from_design(Design(a=0.0, b=0.0, c=4.2))
+def test_a_toothless_pore_has_no_self_contact_and_says_why():
+    p = params_from_design(Design(**NO_TEETH))
     assert chain.delta_b(p) < chain.ONSET_LIMIT  # it buckles
     assert chain.contact_compression(p) > 0.99  # contact only at full compression
     assert np.isnan(chain.delta_c(p)) and np.isnan(chain.delta_c_formula(p))
+    assert "no teeth" in p.source["alpha"]
 
 
 def test_predict_console_and_json_say_none_with_the_reason():
     res = run("predict", *ROUND, "--delta", "0:0.2:0.05")
     assert res.exit_code == 0, res.output
     line = next(x for x in res.output.splitlines() if x.startswith("delta_c"))
-    assert "none: no self-contact below delta = 0.5" in line and "(model)" not in line
+    assert "none: no self-contact: the contour has no teeth" in line and "(model)" not in line
     pr = json.loads(run("predict", *ROUND, "--delta", "0:0.2:0.05", "--json").output)
     assert pr["delta_c"] is None and pr["delta_c_formula"] is None
-    assert "0.999" in pr["reasons"]["delta_c"] and pr["reasons"]["delta_c_formula"]
+    assert "no teeth" in pr["reasons"]["delta_c"] and pr["reasons"]["delta_c_formula"]
     # the buckling regime still has its twist law and slope, over delta_b .. 1/2
     assert pr["twist_coefficient"] > 0 and pr["stiffness_over_Y"]["buckling"] > 0
     assert pr["stiffness_over_Y"]["self_contact"] is None
@@ -71,7 +75,7 @@ def test_every_onset_the_screen_gives_lies_below_the_limit():
 
 
 def test_the_screen_and_the_design_band_hold_no_stand_in():
-    row = screen_designs([Design(a=0.0, b=0.0, c=4.2)])[0]
+    row = screen_designs([Design(**NO_TEETH)])[0]
     assert row["delta_c"] is None and "no self-contact" in row["reasons"]["delta_c"]
     assert all(r["G_n_sign"] != "+" for r in row["regimes"])
 
@@ -105,10 +109,10 @@ def test_map_leaves_the_cell_empty_and_gives_the_reason(tmp_path):
     )
     assert res.exit_code == 0, res.output
     rows = list(csv.DictReader((out / "map.csv").open()))
-    empty = [r for r in rows if r["delta_b"] and not r["delta_c"]]
+    empty = [r for r in rows if not r["delta_c"]]
     assert empty, rows
-    for r in empty:
-        assert "no self-contact below delta = 0.5" in r["reason"], r["reason"]
+    for r in empty:  # round-ish pores: never buckle, or buckle without teeth
+        assert "no self-contact" in r["reason"] or "never buckles" in r["reason"], r["reason"]
     for r in rows:
         if r["delta_c"]:
             assert float(r["delta_c"]) < chain.ONSET_LIMIT
@@ -128,7 +132,7 @@ def test_predict_and_the_rheometer_fit_one_twist_law_without_contact():
     from metagen.model import predict
     from metagen.rheometer import spring
 
-    p = params_from_design(Design(a=0.0, b=0.0, c=4.2))
+    p = params_from_design(Design(**NO_TEETH))
     A_predict = predict(p).twist_coefficient
     A_test = spring.summary(spring.run(p, large_steps=10))["twist_coefficient"]
     assert A_predict == pytest.approx(A_test, rel=0.02)

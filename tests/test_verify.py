@@ -77,8 +77,8 @@ def test_a_design_the_fe_tier_rejects_is_not_returned_as_meeting(monkeypatch):
 
 
 def test_an_unreachable_target_exits_1_with_the_reason(monkeypatch):
-    _stand_in(monkeypatch, 1.0)
-    out = runner.invoke(app, ["design", "--delta-b", "0.4", "--delta-c", "0.45", "--json"])
+    _stand_in(monkeypatch, 30.0)  # FE's hinges 30x stiffer than the cheap tier's
+    out = runner.invoke(app, ["design", "--delta-b", "0.01", "--json"])
     assert out.exit_code == 1
     assert '"reachable": false' in out.output
 

@@ -366,8 +366,24 @@ def evaluate_points(
                 float(res.contact_compression[i]),
             ),
         )
+        if row["delta_b_band_lo"] is None:
+            row["reason"] = _band_reason(row["reason"], db is not None, float(res.sd_kb[i]))
         rows.append(row)
     return rows
+
+
+def _band_reason(reason: str, has_db: bool, sd_kb: float) -> str:
+    """The reason, with why delta_b's band is empty added."""
+    if not has_db:
+        why = "delta_b_band_lo, delta_b_band_hi: no delta_b to band"
+    elif sd_kb == 0.0:
+        why = "delta_b_band_lo, delta_b_band_hi: the paper's calibrated constants carry no band"
+    else:
+        why = (
+            "delta_b_band_lo, delta_b_band_hi: more than a tenth of the band's draws never "
+            "buckle, so the band is no band"
+        )
+    return f"{reason}; {why}" if reason else why
 
 
 def tasks_for(grid: Grid, chunk_points: int = CHUNK_POINTS, **kw) -> list[Task]:
