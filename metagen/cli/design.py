@@ -108,8 +108,8 @@ def _lines(res: dict) -> list[tuple[str, str]]:
             + f"); {res['candidates_evaluated']} candidates screened, "
             f"{res['confirmed_by_spring_model']} confirmed by the spring model"
             + (
-                f", {sum(bool(e.get('fe')) for e in res['designs'])} shown of those "
-                f"verified by FE in {s['fe_seconds']:.1f} s"
+                f", the best verified by FE in {s['fe_seconds']:.1f} s ({s.get('fe_rounds', 1)} "
+                f"round{'s' if s.get('fe_rounds', 1) > 1 else ''})"
                 if s.get("fe_seconds") is not None
                 else ""
             )

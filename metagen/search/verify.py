@@ -33,12 +33,14 @@ def _calibrate(payload: dict) -> dict:
 
 def calibrate_all(designs: list[Design], level: str = LEVEL, scheduler: str | None = None):
     """Calibrate every design not yet in the cache (in parallel where more than one needs
-    it, or where a scheduler is given). Returns {index: the error text} of the failures."""
+    it, or where a scheduler is given). Returns {index: the error text} of the failures;
+    ``calibrate_all.computed`` holds the indices calibrated now (not read from the cache)."""
     from ..calibration import fe_calibration
     from ..fe.forked import cores
 
     todo = [i for i, d in enumerate(designs) if fe_calibration(d, level, cached_only=True) is None]
     payloads = [{"design": designs[i].to_dict(), "level": level} for i in todo]
+    calibrate_all.computed = set(todo)
     if not todo:
         return {}
     if (len(todo) == 1 or cores() < 2) and scheduler is None:
@@ -61,6 +63,7 @@ def verify(entries: list[dict], targets, level: str = LEVEL, scheduler: str | No
     t0 = time.perf_counter()
     designs = [Design(**e["design"]) for e in entries]
     failed = calibrate_all(designs + [Design()], level, scheduler)
+    computed = getattr(calibrate_all, "computed", set())
     for i, (e, d) in enumerate(zip(entries, designs, strict=True)):
         if i in failed or len(designs) in failed:
             why = failed.get(i) or f"the paper's design (the anchor): {failed[len(designs)]}"
@@ -87,7 +90,7 @@ def verify(entries: list[dict], targets, level: str = LEVEL, scheduler: str | No
             "margins": margins,
             "meets_targets": all(m["met"] for m in margins.values()),
             "score": min(m["margin"] for m in margins.values()),
-            "calibration": info.get("calibration"),
+            "calibration": {**(info.get("calibration") or {}), "cached": i not in computed},
             "convergence": convergence(),
             "constants": {"k": p.k, "kb": p.kb, "alpha": p.alpha, "r": p.r},
             "source": {k: p.source.get(k) for k in ("k", "kb", "alpha", "r")},
