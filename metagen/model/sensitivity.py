@@ -7,6 +7,7 @@ windows and the peak, and whether the point is an extrapolation.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 from ..design import Design
@@ -43,7 +44,7 @@ def rows():
             "k": p.k,
             "kb": p.kb,
             "theta_c": p.theta_c,
-            "delta_b": chain.delta_b(p),  # NaN where it never buckles: printed "nan"
+            "delta_b": chain.delta_b(p),  # NaN where there is none: printed "none"
             "delta_c": chain.delta_c(p),
             "windows": _windows(pr["regimes"]),
             "peak": (
@@ -55,6 +56,10 @@ def rows():
         }
 
 
+def _onset(v: float) -> str:
+    return f"{v:.4f}" if math.isfinite(v) else "none"
+
+
 def table() -> str:
     head = (
         "| change | k (N/m) | k_b (N m) | theta_c | delta_b | delta_c | G_n windows | "
@@ -64,7 +69,7 @@ def table() -> str:
     for r in rows():
         lines.append(
             f"| {r['change']} | {r['k']:.0f} | {r['kb']:.2e} | {r['theta_c']:.3f} | "
-            f"{r['delta_b']:.4f} | {r['delta_c']:.4f} | {r['windows']} | {r['peak']} | "
+            f"{_onset(r['delta_b'])} | {_onset(r['delta_c'])} | {r['windows']} | {r['peak']} | "
             f"{r['extrapolation']} |"
         )
     return "\n".join(lines)
