@@ -12,6 +12,7 @@ from typing import Annotated
 import typer
 
 from . import common as C
+from .predict import band_text
 
 
 class Verify(StrEnum):
@@ -147,19 +148,9 @@ def _lines(res: dict) -> list[tuple[str, str]]:
             if pr[key] is None:
                 why = pr.get("reasons", {}).get(key, "the model gives no value")
                 rows.append(("  cheap tier", f"{key} none: {why}"))
-        band = e.get("uncertainty") or {}
-        spans = [
-            f"{k} {band[k][0]:.3g}..{band[k][1]:.3g}" for k in ("delta_b", "delta_c") if band.get(k)
-        ]
-        if spans:
-            rows.append(
-                (
-                    "  band",
-                    ", ".join(spans)
-                    + " (90 %, from the surrogate's uncertainty)"
-                    + (f" ({band['note']})" if band.get("note") else ""),
-                )
-            )
+        text = band_text(e.get("uncertainty") or {})
+        if text:
+            rows.append(("  band", text))
         rows.append(("  thinnest", f"{e['printability']['thinnest_mm']:.3f} mm"))
         far = e["extrapolation"]
         rows.append(

@@ -20,6 +20,18 @@ def _quantity(pr: dict, key: str, model_spec: str, formula_key: str | None) -> s
     return text
 
 
+def band_text(band: dict) -> str:
+    """The 90 % band of the onsets (:func:`metagen.model.band.onset_band`) as one line;
+    '' where there is none to show and nothing to say."""
+    spans = [
+        f"{k} {band[k][0]:.4g}..{band[k][1]:.4g}" for k in ("delta_b", "delta_c") if band.get(k)
+    ]
+    note = f"; {band['note']}" if band.get("note") else ""
+    if spans:
+        return ", ".join(spans) + " (90 %, the surrogate's uncertainty)" + note
+    return "none: " + band["note"] if band.get("note") else ""
+
+
 def prediction_lines(pr: dict) -> list[tuple[str, str]]:
     """The prediction as console rows; a quantity without a value says why."""
     m = pr["model"]
@@ -36,21 +48,9 @@ def prediction_lines(pr: dict) -> list[tuple[str, str]]:
         ("delta_b", _quantity(pr, "delta_b", ".5f", "delta_b_formula")),
         ("delta_c", _quantity(pr, "delta_c", ".5f", "delta_c_formula")),
     ]
-    band = pr.get("uncertainty") or {}
-    spans = [
-        f"{k} {band[k][0]:.4g}..{band[k][1]:.4g}" for k in ("delta_b", "delta_c") if band.get(k)
-    ]
-    if spans:
-        rows.append(
-            (
-                "band",
-                ", ".join(spans)
-                + " (90 %, the surrogate's uncertainty)"
-                + (f"; {band['note']}" if band.get("note") else ""),
-            )
-        )
-    elif band.get("why") and band.get("note"):
-        rows.append(("band", "none: " + band["note"]))
+    text = band_text(pr.get("uncertainty") or {})
+    if text:
+        rows.append(("band", text))
     A, A_f = pr.get("twist_coefficient"), pr.get("twist_coefficient_formula")
     if A is None:
         rows.append(("twist", "none: " + pr.get("reasons", {}).get("twist_coefficient", "")))
