@@ -12,6 +12,18 @@ import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "metagen"
 
+# what the rooms built on both tiers (the search, the rheometer) may import
+ON_THE_TIERS = {
+    "errors",
+    "part.contour",
+    "part.features",
+    "design",
+    "part",
+    "model",
+    "fe",
+    "calibration",
+    "io",
+}
 # room -> the rooms it may import (besides itself); a room is a module or a package
 ALLOWED = {
     "errors": set(),
@@ -23,28 +35,8 @@ ALLOWED = {
     "fe": {"errors", "part.contour", "part.features", "design"},
     "calibration": {"errors", "part.contour", "part.features", "design", "model", "fe"},
     "io": {"errors", "part.contour", "part.features", "design", "part", "model", "fe"},
-    "search": {
-        "errors",
-        "part.contour",
-        "part.features",
-        "design",
-        "part",
-        "model",
-        "fe",
-        "calibration",
-        "io",
-    },
-    "rheometer": {
-        "errors",
-        "part.contour",
-        "part.features",
-        "design",
-        "part",
-        "model",
-        "fe",
-        "calibration",
-        "io",
-    },
+    "search": ON_THE_TIERS,
+    "rheometer": ON_THE_TIERS,  # the same rooms below it as the search
 }
 UPPER = {"api", "bench", "cli", ""}  # may import anything before them (the package root too)
 # packages a room must not load (the heavy ones, where the room has no use for them)
