@@ -3,10 +3,14 @@ rheometer experiments."""
 
 from __future__ import annotations
 
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
+import typer
+
 from . import common as C
+from .calibrate import Mesh as FEMesh
 
 
 def _quantity(pr: dict, key: str, model_spec: str, formula_key: str | None) -> str:
@@ -141,6 +145,11 @@ def predict(json_out: C.Json = False, *, opts: dict):
             )
 
 
+class Tier(StrEnum):
+    spring = "spring"
+    fe = "fe"
+
+
 @C.with_options(C.DESIGN_OPTIONS, C.MODEL_OPTIONS, C.SWEEP_OPTIONS)
 def test_harness(
     name: Annotated[
@@ -148,11 +157,44 @@ def test_harness(
         C.opt(help="Subfolder of --out for the results.", default="part"),
     ] = None,
     out: C.Out = Path("out"),
+    tier: Annotated[
+        Tier,
+        typer.Option(
+            help="spring: the paper's spring model (seconds); fe: nonlinear finite elements "
+            "of the design's own geometry (minutes, cached)."
+        ),
+    ] = Tier.spring,
+    mesh: Annotated[
+        FEMesh, typer.Option(help="With --tier fe: the mesh level (as calibrate's).")
+    ] = FEMesh.coarse,
+    imperfection: Annotated[
+        float,
+        typer.Option(
+            help="With --tier fe: the seeded buckling mode's amplitude over the thinnest "
+            "hinge (0 .. 0.5).",
+            metavar="FRACTION",
+        ),
+    ] = 0.05,
+    delta_max: Annotated[
+        float,
+        typer.Option(
+            help="With --tier fe: where the compression stops if the pore walls have not "
+            "met.",
+            metavar="STRAIN",
+        ),
+    ] = 0.2,
+    json_out: C.Json = False,
     *,
     opts: dict,
 ):
-    """Run the paper's rheometer experiments on the model: CSV and PNG into OUT/NAME/."""
+    """Run the paper's rheometer experiments: CSV and PNG into OUT/NAME/ (the spring model,
+    or with --tier fe nonlinear finite elements, the torsions at --delta plus 0.005, 0.03,
+    0.06, 0.10)."""
     delta, method = opts["delta"], opts["method"]
+    if tier == Tier.fe:
+        from .rheometer_fe import run_fe
+
+        return run_fe(opts, name, out, mesh.value, imperfection, delta_max, json_out)
     with C.guard("running the virtual experiments", opts):
         from ..rheometer import spring
 

@@ -1,0 +1,128 @@
+"""``metagen test --tier fe``: the rheometer's experiments by nonlinear FE (thin: parse, call,
+print)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from . import common as C
+
+
+def _fe_settings(level: str, imperfection: float, delta: str | None, delta_max: float = 0.2):
+    import math
+
+    from ..errors import ParameterError
+    from ..fe.rheometer import TORSION_DELTAS, Settings
+
+    if not (math.isfinite(imperfection) and 0.0 <= imperfection <= 0.5):
+        raise ParameterError("--imperfection", imperfection, "0 .. 0.5 (of the thinnest hinge)")
+    if not (math.isfinite(delta_max) and 0.001 <= delta_max <= 0.4):
+        raise ParameterError("--delta-max", delta_max, "0.001 .. 0.4 (compression strain)")
+    extra = C.parse_deltas(delta)
+    deltas = set(TORSION_DELTAS)
+    if extra is not None:
+        bad = [float(x) for x in extra if x >= delta_max]
+        if bad:
+            raise ParameterError(
+                "--delta", delta, f"pre-compressions below the compression's end ({delta_max:g})",
+                f"The first bad value is {bad[0]:g}.",
+            )
+        deltas |= {round(float(x), 12) for x in extra}
+    # the defaults beyond a shorter compression are reported as not reached
+    return Settings(
+        level=level, imperfection=imperfection, delta_max=delta_max,
+        torsion_deltas=tuple(sorted(d for d in deltas if d < delta_max)),
+    )
+
+
+def _spring(resolved, deltas):
+    """The spring model's curves for the overlay, or None with the reason."""
+    if resolved.params is None:
+        return None, resolved.model_error or "no model constants"
+    import numpy as np
+
+    from ..model import experiments as X
+
+    d = np.round(np.linspace(0.0, 0.2, 81), 10)
+    free = X.compression(resolved.params, d, clamped=False)
+    tor = X.fixed_gap_torsion(resolved.params, np.asarray(deltas, float))
+    return {
+        "delta": d.tolist(),
+        "stress_over_Y": np.asarray(free.sigma_over_Y).tolist(),
+        "twist_rad": np.asarray(free.phi).tolist(),
+        "torsion_delta": list(deltas),
+        "G_n_over_Y": np.asarray(tor.G_n_over_Y).tolist(),
+        "G_s_over_Y": np.asarray(tor.G_s_over_Y).tolist(),
+    }, None
+
+
+def run_fe(
+    opts: dict, name, out: Path, level: str, imperfection: float, delta_max: float,
+    json_out: bool,
+):
+    with C.guard("running the nonlinear FE rheometer", opts):
+        from ..calibration import cache_dir
+        from ..io.rheometer_fe import write
+        from ..rheometer import fe as R
+
+        resolved = C.resolve(opts, strict_model=False)
+        name = name or resolved.meta.get("name", "part")
+        C.check_name(name)
+        settings = _fe_settings(level, imperfection, opts["delta"], delta_max)
+        with C.progress_bar("nonlinear FE") as update:
+            data = R.run(
+                resolved.design, settings, cache=cache_dir() / "rheometer",
+                progress=lambda f, stage: update(f),
+            )
+        from ..fe.rheometer import TORSION_DELTAS
+
+        for d in TORSION_DELTAS:
+            if d >= settings.delta_max:
+                data["reasons"][f"torsion@{d:g}"] = (
+                    f"a default pre-compression beyond --delta-max {settings.delta_max:g}: "
+                    "not run"
+                )
+        spring, why = _spring(resolved, settings.torsion_deltas)
+        data["spring_model"] = spring
+        if why:
+            data["reasons"]["spring_model"] = why
+        files = write(data, Path(out) / name)
+        if json_out:
+            keep = {k: v for k, v in data.items() if k not in ("torsion_curves",)}
+            keep["files"] = [str(f) for f in files]
+            C.echo(json.dumps(keep, default=float))
+            return
+        r = data["reasons"]
+
+        def q(key, spec):
+            return C.fmt(data.get(key), spec) if data.get(key) is not None else (
+                "none: " + r.get(key, "not reached")
+            )
+
+        rows = [
+            ("tier", data["tier"]),
+            ("mesh", f"{settings.level}: {data['mesh']['elements']} elements, "
+                     f"{data['mesh']['unknowns']} unknowns ({data['mesh']['domain']})"),
+            ("imperfection", f"{settings.imperfection:g} x the thinnest hinge "
+                             f"({data['imperfection']['amplitude_mm']:.4f} mm)"),
+            ("Y_eff / Y", f"{q('Yeff_pre_over_Y', '.4f')} before buckling, "
+                          f"{q('Yeff_plateau_over_Y', '.5f')} on the plateau"),
+            ("delta_b", f"{q('delta_b', '.4f')} (twist fit; linear FE {data['delta_b_linear']:.4f})"),
+            ("twist", "phi = " + q("twist_coefficient", ".3f") + " sqrt(delta - delta_b)"),
+            ("delta_c", q("delta_c_contact", ".4f") + " (pore walls meet)"),
+            ("compression", data["compression"]["stopped"]),
+        ]
+        for t in data["torsion"]:
+            rows.append((f"G at {t['delta']:g}",
+                         f"G_n/Y {t['G_n_over_Y']:+.5f}, G_s/Y {t['G_s_over_Y']:+.5f}"))
+        for k, v in r.items():
+            if k.startswith("torsion@"):
+                rows.append((k, "none: " + v))
+        sv = data["solver"]
+        rows.append(("solver", f"{sv['steps']} steps, {sv['newton_iterations']} Newton "
+                               f"iterations, {len(sv['failures'])} events (cut steps, "
+                               "stability) in the CSVs"))
+        rows.append(("time", f"{data['seconds']:.1f} s" + (" (cached)" if data["cached"] else "")))
+        rows += [("wrote", str(f)) for f in files]
+        C.echo(C.table(rows))

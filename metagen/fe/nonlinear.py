@@ -1,0 +1,401 @@
+"""The nonlinear static solver: Newton on the stored energy under prescribed plate motions,
+with steps that adapt, the tangent's inertia tracked at every factorisation, and a record of
+every step (its Newton iterations, residual and stability).
+
+The displacement is u = T q + g(control, theta): q the free unknowns (free dofs and the
+masters of any ties between nodes, such as a symmetry's pairing), g the plates' prescribed
+rigid motion. With the plates' rotation theta free (a torsion-free test) theta is one more
+unknown, found with the rest (the torque vanishes at the solution). The equilibria are the
+stationary points of W(u(q)), and a stable one is a minimum: the factor's pivots give the
+tangent's inertia (Sylvester's law, SuperLU factoring symmetrically without pivoting), so a
+negative eigenvalue, a lost stability, is reported where it appears, never stepped over.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .errors import FESolveError
+from .hyper import Hyperelastic
+
+MAX_ITER = 20
+PARDISO_FROM = 20000  # unknowns: below this SuperLU is faster (PARDISO's set-up dominates)
+MODIFIED_RATE = 0.3  # a modified-Newton iteration must cut the residual by this, else refresh
+RTOL = 1e-6  # residual over the largest nodal force
+GROW, CUT = 1.6, 0.5
+MIN_STEP_FRACTION = 1e-4  # of the first step: below this a path gives up
+
+
+@dataclass(frozen=True)
+class Plates:
+    """Rigid motions of node groups: ``groups`` maps a group's node indices to (dz_sign,
+    rot_sign, clamped); the group moves by rot_sign x theta about the axis and dz_sign x dz
+    along it. A clamped group gives all three components, else only u_z."""
+
+    nodes: np.ndarray  # reference coordinates (N, 3)
+    groups: tuple  # ((indices, dz_sign, rot_sign), ...)
+    clamped: bool = True
+
+    def dofs(self) -> np.ndarray:
+        comps = [0, 1, 2] if self.clamped else [2]
+        return np.unique(np.concatenate([3 * g[0][:, None] + comps for g in self.groups]).ravel())
+
+    def motion(self, dz: float, theta: float, order: int = 0) -> np.ndarray:
+        """The prescribed displacement (order 0) or its order-th theta derivative, as a full
+        interleaved vector (zero off the plates)."""
+        out = np.zeros(3 * len(self.nodes))
+        for idx, sz, sr in self.groups:
+            X = self.nodes[idx]
+            t = sr * theta
+            c, s = math.cos(t), math.sin(t)
+            if order == 0:
+                u = np.column_stack(
+                    [c * X[:, 0] - s * X[:, 1] - X[:, 0], s * X[:, 0] + c * X[:, 1] - X[:, 1],
+                     np.full(len(X), sz * dz)]
+                )
+            elif order == 1:
+                u = sr * np.column_stack([-s * X[:, 0] - c * X[:, 1], c * X[:, 0] - s * X[:, 1],
+                                          np.zeros(len(X))])
+            else:
+                u = sr**2 * np.column_stack([-c * X[:, 0] + s * X[:, 1],
+                                             -s * X[:, 0] - c * X[:, 1], np.zeros(len(X))])
+            if not self.clamped:
+                u[:, :2] = 0.0
+            out[(3 * idx[:, None] + np.arange(3)).ravel()] = u.ravel()
+        return out
+
+
+def free_map(ndof: int, prescribed: np.ndarray, ties=()) -> sp.csr_matrix:
+    """T (ndof x nq): the free dofs as unknowns, except tied ones. ``ties``: an iterable of
+    (slave_node, master_node, R) with u_slave = R u_master (R 3 x 3), or (node, node, B) with
+    u_node = B z, B (3 x m) a basis of the node's allowed motions."""
+    fixed = np.zeros(ndof, bool)
+    fixed[prescribed] = True
+    tied = {s for s, _m, _R in ties}
+    rows, cols, vals = [], [], []
+    col = {}
+    nq = 0
+    for d in np.flatnonzero(~fixed):
+        if d // 3 in tied:
+            continue
+        col[d] = nq
+        rows.append(d)
+        cols.append(nq)
+        vals.append(1.0)
+        nq += 1
+    for s, m, R in ties:
+        R = np.asarray(R, float)
+        if s == m:  # a self-tied node: its own reduced unknowns
+            for j in range(R.shape[1]):
+                for i in range(3):
+                    if R[i, j] != 0.0 and not fixed[3 * s + i]:
+                        rows.append(3 * s + i)
+                        cols.append(nq)
+                        vals.append(R[i, j])
+                nq += 1
+            continue
+        for i in range(3):
+            if fixed[3 * s + i]:
+                continue
+            for j in range(3):
+                if R[i, j] != 0.0 and (3 * m + j) in col:
+                    rows.append(3 * s + i)
+                    cols.append(col[3 * m + j])
+                    vals.append(R[i, j])
+    return sp.csr_matrix((vals, (rows, cols)), shape=(ndof, nq))
+
+
+@dataclass
+class State:
+    """A converged equilibrium: the displacement, the plates' controls, the reactions."""
+
+    u: np.ndarray
+    q: np.ndarray
+    dz: float
+    theta: float
+    force_z: float  # the part's push on the top plate, N (positive: apart, as F and F_n)
+    torque: float  # the top plate's torque on the part about the axis, N mm (as tau)
+    energy: float
+    iterations: int
+    residual: float
+    negative_eigenvalues: int | None  # the reduced tangent's inertia (None: not measured)
+    control: float = 0.0  # the path's parameter at this state (delta or phi)
+    passed_negative: int = 0  # the most negative eigenvalues of a tangent met on the way
+    refreshes: int = 0  # tangents factored during the iterations (0: modified Newton only)
+    tangent: object = field(default=None, repr=False)  # for the next step's predictor
+    factor: object = field(default=None, repr=False)
+
+    def drop_tangent(self) -> None:
+        self.tangent = self.factor = None
+
+
+class Factor:
+    """A symmetric factorisation with its inertia: MKL PARDISO (symmetric indefinite, with
+    METIS ordering) for large systems where pypardiso is installed, else SuperLU factoring
+    symmetrically without pivoting. ``negative``: the number of negative eigenvalues (None
+    where not known)."""
+
+    def __init__(self, K: sp.spmatrix):
+        self.n = K.shape[0]
+        self.negative = None
+        if self.n < PARDISO_FROM:
+            return self._superlu(K)
+        try:
+            import pypardiso  # noqa: F401
+        except ImportError:
+            self._superlu(K)
+        else:
+            self._pardiso(K)
+
+    def _pardiso(self, K):
+        import pypardiso
+
+        self.kind = "PARDISO"
+        s = pypardiso.PyPardisoSolver(mtype=-2)
+        s.set_iparm(11, 1)  # scaling and weighted matching: stable pivots for indefinite K
+        s.set_iparm(13, 1)
+        A = sp.triu(K, format="csr")
+        A.sort_indices()
+        try:
+            s.factorize(A)
+        except Exception as exc:  # pypardiso.PyPardisoError: singular or out of memory
+            raise FESolveError(f"PARDISO could not factor the tangent: {exc}") from exc
+        self._s, self._A = s, A
+        self.negative = int(s.iparm[22])
+
+    def _superlu(self, K):
+        self.kind = "SuperLU"
+        try:
+            lu = spla.splu(
+                sp.csc_matrix(K),
+                permc_spec="MMD_AT_PLUS_A",
+                diag_pivot_thresh=0.0,
+                options={"SymmetricMode": True},
+            )
+        except RuntimeError as exc:
+            raise FESolveError(f"the tangent is singular ({exc})") from exc
+        if np.array_equal(lu.perm_r, lu.perm_c):
+            self.negative = int(np.sum(lu.U.diagonal() < 0.0))
+        self._lu = lu
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self.kind == "PARDISO":
+            return self._s.solve(self._A, np.asarray(b, float))
+        return self._lu.solve(b)
+
+
+def factor(K: sp.spmatrix) -> Factor:
+    return Factor(K)
+
+
+@dataclass
+class Problem:
+    """One body with its plates: u = T q + plates.motion(dz, theta)."""
+
+    hyper: Hyperelastic
+    T: sp.csr_matrix
+    plates: Plates
+    top: np.ndarray  # node indices whose reaction is the top plate's
+    free_rotation: bool = False
+    stats: dict = field(
+        default_factory=lambda: {"factorizations": 0, "iterations": 0, "modified": 0}
+    )
+
+    @property
+    def force_floor(self) -> float:
+        """A force below any the problem carries (N), the residual's scale at rest:
+        mu x volume^(2/3) x 1e-7."""
+        return self.hyper.mu * self.hyper.asm.volume ** (2.0 / 3.0) * 1e-7
+
+    def rest(self) -> State:
+        """The undeformed body with the plates at rest: an exact equilibrium (zero force),
+        with its tangent for the first step's predictor."""
+        u = np.zeros(self.hyper.asm.ndof)
+        K = self.hyper.tangent(u)
+        fac = self._factor(K, 0.0, 0.0, u)
+        return State(u, np.zeros(self.T.shape[1]), 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0,
+                     fac.negative, tangent=K, factor=fac)
+
+    def displacement(self, q, dz, theta):
+        return self.T @ q + self.plates.motion(dz, theta)
+
+    def reactions(self, f: np.ndarray) -> tuple[float, float]:
+        F = f.reshape(-1, 3)[self.top]
+        X = self.plates.nodes[self.top]
+        return float(F[:, 2].sum()), float(np.sum(X[:, 0] * F[:, 1] - X[:, 1] * F[:, 0]))
+
+    def solve(self, dz, theta0, prev: State | None = None, *, max_iter=MAX_ITER, rtol=RTOL):
+        """Newton at the plate gap dz (and rotation theta0, the start when it is free), from
+        the tangent predictor of ``prev`` (a converged state: its tangent's response to the
+        plates' move), or from rest. Raises :class:`FESolveError` if it does not converge."""
+        T, h = self.T, self.hyper
+        q, theta = np.zeros(T.shape[1]), float(theta0)
+        if prev is not None:
+            q, theta = prev.q.copy(), (prev.theta if self.free_rotation else theta)
+            if prev.tangent is not None:
+                dg = self.plates.motion(dz, theta) - self.plates.motion(prev.dz, prev.theta)
+                Kd = prev.tangent @ dg
+                rhs = T.T @ Kd
+                if self.free_rotation:
+                    rhs = np.append(rhs, self.plates.motion(prev.dz, prev.theta, 1) @ Kd)
+                d = -prev.factor.solve(rhs)
+                qp = q + d[: T.shape[1]]
+                tp = theta + d[-1] if self.free_rotation else theta
+                try:  # keep the predictor unless it turns an element inside out
+                    h.energy(self.displacement(qp, dz, tp))
+                    q, theta = qp, tp
+                except FESolveError:
+                    pass
+        # modified Newton first: the previous state's factor, refreshed (full Newton) as soon
+        # as the residual stops falling fast
+        fac = None if prev is None else prev.factor
+        last, res, passed, refreshes = math.inf, math.inf, 0, 0
+        for it in range(1, max_iter + 1):
+            u = self.displacement(q, dz, theta)
+            f = h.force(u)
+            r = T.T @ f
+            fz, tq = self.reactions(f)
+            if self.free_rotation:
+                r = np.append(r, self.plates.motion(dz, theta, 1) @ f)
+            scale = max(abs(fz), np.abs(f).max(), self.force_floor)
+            res = float(np.linalg.norm(r)) / scale
+            if res < rtol:
+                K = h.tangent(u)
+                fac = self._factor(K, dz, theta, f)
+                return State(
+                    u, q, dz, theta, -fz, tq, h.energy(u), it - 1, res, fac.negative,
+                    tangent=K, factor=fac, passed_negative=passed, refreshes=refreshes,
+                )
+            if not math.isfinite(res):
+                break
+            if fac is None or res > MODIFIED_RATE * last:
+                fac = self._factor(h.tangent(u), dz, theta, f)
+                refreshes += 1
+                if fac.negative is not None:
+                    passed = max(passed, fac.negative)
+            else:
+                self.stats["modified"] += 1
+            last = res
+            d = -fac.solve(r)
+            if not np.all(np.isfinite(d)):
+                break
+            # backtrack on the energy (equilibria are its stationary points) and where a
+            # full step turns an element inside out
+            W0 = h.energy(u)
+            step, ok = 1.0, False
+            for _ in range(10):
+                qn = q + step * d[: T.shape[1]]
+                tn = theta + step * d[-1] if self.free_rotation else theta
+                try:
+                    W = h.energy(self.displacement(qn, dz, tn))
+                except FESolveError:
+                    step *= 0.5
+                    continue
+                if W <= W0 + 1e-10 * abs(W0) + 1e-14 or step < 0.05:
+                    ok = True
+                    break
+                step *= 0.5
+            if not ok:
+                break
+            q, theta = qn, tn
+            self.stats["iterations"] += 1
+        raise FESolveError(
+            f"Newton did not converge at dz = {dz:.6g} mm (residual {res:.2e} after {it} "
+            "iterations)"
+        )
+
+    def _factor(self, K, dz, theta, f) -> Factor:
+        T = self.T
+        Kr = T.T @ K @ T
+        if self.free_rotation:
+            t1 = self.plates.motion(dz, theta, 1)
+            t2 = self.plates.motion(dz, theta, 2)
+            Kt = K @ t1
+            col = (T.T @ Kt)[:, None]
+            corner = np.array([[t1 @ Kt + t2 @ f]])
+            Kr = sp.bmat([[Kr, sp.csr_matrix(col)], [sp.csr_matrix(col.T), corner]])
+        self.stats["factorizations"] += 1
+        return factor(Kr)
+
+
+@dataclass(frozen=True)
+class Step:
+    """One converged step of a path, or a failed try (``converged`` False) with its reason."""
+
+    control: float
+    converged: bool
+    iterations: int
+    residual: float
+    negative_eigenvalues: int | None
+    note: str = ""
+
+
+def follow(
+    problem: Problem,
+    controls: np.ndarray,
+    state_at,
+    start: State,
+    *,
+    first: float,
+    largest: float,
+    on_state=None,
+    stop=None,
+):
+    """Follow a path from ``start`` through each value in ``controls`` in turn, with steps
+    that adapt (grow after easy steps, halve after a failure, never past the next requested
+    value). ``state_at(previous_state, control)`` solves one point.
+    ``on_state(control, state)`` sees every converged state; ``stop(state)`` True ends the
+    path. Returns (states, steps) where steps includes every failed try."""
+    states, steps = [start], []
+    c, h = start.control, first
+    targets = [float(x) for x in np.atleast_1d(controls)]
+    while targets:
+        goal = targets[0]
+        nxt = goal if abs(goal - c) <= h else c + math.copysign(h, goal - c)
+        cur = states[-1]
+        try:
+            st = state_at(cur, nxt)
+        except FESolveError as exc:
+            steps.append(Step(nxt, False, MAX_ITER, math.nan, None, f"{exc}; step cut"))
+            h *= CUT
+            if h < MIN_STEP_FRACTION * first:
+                raise FESolveError(f"the path stopped at {c:.6g}: {exc}") from exc
+            continue
+        note = ""
+        if st.negative_eigenvalues is not None and st.passed_negative > st.negative_eigenvalues:
+            note = (
+                f"the tangent had {st.passed_negative} negative eigenvalue(s) on the way to this "
+                f"state, which has {st.negative_eigenvalues}: stability was lost within the step "
+                "(a bifurcation or a snap) and Newton, descending the energy, went on along "
+                "the stable branch"
+            )
+        elif (
+            cur.negative_eigenvalues is not None
+            and st.negative_eigenvalues is not None
+            and st.negative_eigenvalues != cur.negative_eigenvalues
+        ):
+            note = (
+                f"the tangent's negative eigenvalues went {cur.negative_eigenvalues} -> "
+                f"{st.negative_eigenvalues}: stability "
+                + ("lost" if st.negative_eigenvalues > cur.negative_eigenvalues else "regained")
+            )
+        steps.append(Step(nxt, True, st.iterations, st.residual, st.negative_eigenvalues, note))
+        st.control = nxt
+        cur.drop_tangent()  # one tangent alive at a time: it is most of the memory
+        states.append(st)
+        if on_state is not None:
+            on_state(nxt, st)
+        c = nxt
+        if math.isclose(c, goal, rel_tol=0, abs_tol=1e-12 * max(1.0, abs(goal))):
+            targets.pop(0)
+        if st.refreshes <= 2 and st.iterations <= 12:  # an easy step: the next may be longer
+            h = min(h * GROW, largest)
+        if stop is not None and stop(st):
+            break
+    return states, steps
+

@@ -1,0 +1,133 @@
+"""The nonlinear FE rheometer's files: a CSV and a PNG per experiment, the FE curves drawn
+over the spring model's (``fe_compression``, ``fe_compression_clamped``, ``fe_torsion``), and
+the whole result as ``fe_rheometer.json``. Everything is rendered before anything is
+written."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import ensure_dir, write_all
+from .report import csv_bytes
+
+_STEP_KEYS = ("iterations", "residual", "negative_eigenvalues")
+
+
+def _rows(curve: dict, extra: dict | None = None) -> list[dict]:
+    n = len(curve["delta"])
+    rows = []
+    for i in range(n):
+        r = {k: curve[k][i] for k in ("delta", "stress_over_Y", "twist_rad", "gap_mm")
+             if k in curve}
+        if "phi_rad" in curve:
+            r["phi_rad"] = curve["phi_rad"][i]
+            r["force_N"] = curve["force_N"][i]
+            r["torque_N_mm"] = curve["torque_N_mm"][i]
+        for j, v in enumerate(curve["ring_rotation_rad"][i]):
+            r[f"ring{j}_rotation_rad"] = v
+        r["converged"] = True
+        for k in _STEP_KEYS:
+            r[k] = curve[k][i]
+        if extra:
+            r.update(extra)
+        rows.append(r)
+    return rows
+
+
+def _events(data: dict, experiment: str) -> list[dict]:
+    return [
+        {"delta" if "torsion" not in experiment else "phi_rad": f["control"],
+         "converged": f["converged"], "iterations": f["iterations"],
+         "residual": f["residual"], "negative_eigenvalues": f["negative_eigenvalues"],
+         "event": f["note"]}
+        for f in data["solver"]["failures"] if f["experiment"] == experiment
+    ]
+
+
+def tables(data: dict) -> dict[str, list[dict]]:
+    comp = _rows(data["compression"]) + _events(data, "compression")
+    clamped = _rows(data["compression_clamped"]) + _events(data, "compression_clamped")
+    tors = []
+    for key, curve in data["torsion_curves"].items():
+        m = next(t for t in data["torsion"] if f"{t['delta']:g}" == key)
+        tors += _rows(curve, {"G_n_over_Y": m["G_n_over_Y"], "G_s_over_Y": m["G_s_over_Y"]})
+        tors += _events(data, f"torsion@{key}")
+    return {"fe_compression": comp, "fe_compression_clamped": clamped, "fe_torsion": tors}
+
+
+def _png(fig) -> bytes:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    return buf.getvalue()
+
+
+def charts(data: dict) -> dict[str, bytes]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sp = data.get("spring_model")
+    out = {}
+    c, cc = data["compression"], data["compression_clamped"]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    ax[0].plot(c["delta"], c["stress_over_Y"], "o-", ms=3, label="FE, plates free to turn")
+    ax[0].plot(cc["delta"], cc["stress_over_Y"], "s-", ms=2, label="FE, plates clamped")
+    ax[1].plot(c["delta"], np.abs(c["twist_rad"]), "o-", ms=3, label="FE |twist|")
+    if sp:
+        ax[0].plot(sp["delta"], sp["stress_over_Y"], "k--", label="spring model")
+        ax[1].plot(sp["delta"], np.abs(sp["twist_rad"]), "k--", label="spring model")
+    for a, yl in zip(ax, ("sigma / Y", "top's twist phi (rad)"), strict=True):
+        a.set_xlabel("delta")
+        a.set_ylabel(yl)
+        if data.get("delta_c_contact"):
+            a.axvline(data["delta_c_contact"], color="r", lw=0.8, label="FE delta_c")
+        a.legend(fontsize=8)
+    fig.suptitle(f"compression ({data['mesh']['level']} mesh); {c['stopped']}", fontsize=9)
+    fig.tight_layout()
+    out["fe_compression"] = _png(fig)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for j in range(len(cc["ring_rotation_rad"][0])):
+        ax.plot(cc["delta"], [r[j] for r in cc["ring_rotation_rad"]], label=f"ring {j}")
+    ax.set_xlabel("delta")
+    ax.set_ylabel("ring rotation (rad)")
+    ax.legend(fontsize=8)
+    ax.set_title("clamped compression: the rings turn", fontsize=9)
+    fig.tight_layout()
+    out["fe_compression_clamped"] = _png(fig)
+    plt.close(fig)
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    t = data["torsion"]
+    d = [x["delta"] for x in t]
+    ax[0].plot(d, [x["G_n_over_Y"] for x in t], "o-", label="FE")
+    ax[1].plot(d, [x["G_s_over_Y"] for x in t], "o-", label="FE")
+    if sp:
+        ax[0].plot(sp["torsion_delta"], sp["G_n_over_Y"], "k--", marker="x", label="spring model")
+        ax[1].plot(sp["torsion_delta"], sp["G_s_over_Y"], "k--", marker="x", label="spring model")
+    for a, yl in zip(ax, ("G_n / Y", "G_s / Y"), strict=True):
+        a.axhline(0, color="0.7", lw=0.6)
+        a.set_xlabel("pre-compression delta")
+        a.set_ylabel(yl)
+        a.legend(fontsize=8)
+    fig.suptitle("torsion at a fixed gap", fontsize=9)
+    fig.tight_layout()
+    out["fe_torsion"] = _png(fig)
+    plt.close(fig)
+    return out
+
+
+def write(data: dict, folder: Path) -> list[Path]:
+    folder = ensure_dir(folder)
+    rows = tables(data)
+    pngs = charts(data)
+    blobs = {}
+    for name, r in rows.items():
+        blobs[folder / f"{name}.csv"] = csv_bytes(r)
+        blobs[folder / f"{name}.png"] = pngs[name]
+    blobs[folder / "fe_rheometer.json"] = json.dumps(data, default=float, indent=1).encode()
+    return write_all(blobs)

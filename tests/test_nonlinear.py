@@ -1,0 +1,207 @@
+"""The nonlinear FE tier against closed forms: finite-strain neo-Hookean kinematics, the
+Poynting effect of a bulk tube (Rivlin), the elastica past buckling, the solver's stability
+tracking."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+from scipy.spatial.transform import Rotation
+from scipy.special import ellipe, ellipk
+
+from metagen.fe.blocks import box, tube
+from metagen.fe.elasticity import Assembler
+from metagen.fe.hyper import Hyperelastic, skfem_tangent
+from metagen.fe.material import RESIN, Material
+from metagen.fe.nonlinear import Plates, Problem, follow, free_map
+
+
+def _cube(n=2):
+    m = box(1.0, 1.0, 1.0, (n, n, n))
+    return m, Hyperelastic(Assembler(m.nodes, m.tets), RESIN)
+
+
+def test_tangent_is_the_derivative_of_the_force_and_matches_scikit_fem():
+    m, h = _cube()
+    rng = np.random.default_rng(0)
+    u = 0.01 * rng.standard_normal(h.asm.ndof)
+    K = h.tangent(u)
+    v = rng.standard_normal(h.asm.ndof)
+    eps = 1e-6
+    fd = (h.force(u + eps * v) - h.force(u - eps * v)) / (2 * eps)
+    assert np.abs(fd - K @ v).max() <= 1e-6 * np.abs(K @ v).max()
+    dW = (h.energy(u + eps * v) - h.energy(u - eps * v)) / (2 * eps)
+    assert dW == pytest.approx(h.force(u) @ v, rel=1e-6)
+    Ks = skfem_tangent(m.nodes, m.tets, u, RESIN)
+    assert abs(K - Ks).max() <= 1e-12 * abs(K).max()
+    assert abs(K - K.T).max() <= 1e-12 * abs(K).max()
+
+
+def test_the_tangent_at_rest_is_the_linear_tiers_stiffness():
+    m, h = _cube()
+    K0 = h.asm.stiffness(RESIN)
+    assert abs(K0 - h.tangent(np.zeros(h.asm.ndof))).max() <= 1e-12 * abs(K0).max()
+
+
+def test_a_rigid_rotation_of_60_degrees_has_no_stress_and_no_force():
+    m, h = _cube()
+    axis = np.array([1.0, 2.0, 3.0]) / math.sqrt(14.0)
+    R = Rotation.from_rotvec(math.pi / 3 * axis).as_matrix()
+    u = (m.nodes @ R.T - m.nodes + [0.3, -0.2, 0.1]).ravel()
+    scale = RESIN.mu * 1.0  # a force of the material's order on this unit cube
+    assert np.abs(h.force(u)).max() <= 1e-12 * scale
+    assert abs(h.energy(u)) <= 1e-12 * scale
+    assert np.abs(h.first_piola(u)).max() <= 1e-12 * RESIN.mu
+
+
+@pytest.mark.parametrize("stretch", [1.3, 0.7])
+def test_uniaxial_stretch_matches_the_closed_form(stretch):
+    """Free lateral faces: the lateral stretch l solves P_11 = mu (l - 1/l) + lam ln J / l = 0
+    (J = L l^2), and the axial P_33 = mu (L - 1/L) + lam ln J / L."""
+    m, h = _cube()
+    g = m.groups
+    pl = Plates(m.nodes, ((g["top"], 1.0, 0.0), (g["bottom"], 0.0, 0.0)), clamped=False)
+    pres = np.unique(np.concatenate([pl.dofs(), 3 * g["x0"], 3 * g["y0"] + 1]))
+    pr = Problem(h, free_map(h.asm.ndof, pres), pl, g["top"])
+    states, steps = follow(
+        pr, [stretch - 1.0], lambda prev, c: pr.solve(c, 0.0, prev), pr.rest(),
+        first=0.1, largest=0.2,
+    )
+    mu, lam, L = RESIN.mu, RESIN.lam, stretch
+    lat = brentq(lambda x: mu * (x - 1 / x) + lam * math.log(L * x * x) / x, 0.3, 2.0)
+    P33 = mu * (L - 1 / L) + lam * math.log(L * lat * lat) / L
+    st = states[-1]
+    assert all(s.converged for s in steps[-1:])
+    assert -st.force_z == pytest.approx(P33, rel=1e-6)  # top face area 1: force = P_33
+    x = m.nodes + st.u.reshape(-1, 3)
+    assert np.ptp(x[:, 0]) == pytest.approx(lat, rel=1e-6)
+    assert st.negative_eigenvalues == 0
+
+
+def test_simple_shear_matches_the_closed_form():
+    """Boundary nodes follow x += gamma z; the interior, free, must follow it too, and the
+    Cauchy stress is mu (B - I): sigma_13 = mu gamma, sigma_11 = mu gamma^2, the rest 0."""
+    m, h = _cube(3)
+    gam = 0.5
+    bnd = np.unique(np.concatenate(list(m.groups.values())))
+    X = m.nodes
+
+    class Shear(Plates):
+        def motion(self, dz, theta, order=0):
+            out = np.zeros(3 * len(X))
+            if order == 0:
+                out[3 * bnd] = dz * X[bnd, 2]
+            return out
+
+    pl = Shear(X, ((bnd, 0.0, 0.0),), clamped=True)
+    pr = Problem(h, free_map(h.asm.ndof, pl.dofs()), pl, m.groups["top"])
+    st = pr.solve(gam, 0.0, pr.rest())
+    U = st.u.reshape(-1, 3)
+    assert np.abs(U[:, 0] - gam * X[:, 2]).max() < 1e-9
+    assert np.abs(U[:, 1:]).max() < 1e-9
+    F = np.eye(3) + gam * np.outer([1, 0, 0], [0, 0, 1])
+    sigma = np.einsum("eqij,kj->eqik", h.first_piola(st.u), F)  # J = 1
+    mu = RESIN.mu
+    want = mu * (F @ F.T - np.eye(3))
+    assert np.abs(sigma - want).max() < 1e-9 * mu
+    assert want[0, 0] == pytest.approx(mu * gam**2) and want[0, 2] == pytest.approx(mu * gam)
+
+
+def test_the_structured_tube_mesh_is_mirror_symmetric():
+    """A chiral mesh couples torsion to axial force linearly (a mesh-made Poynting effect):
+    the tube's mesh must map onto itself under the mirror y -> -y."""
+    m = tube(7.5, 12.5, 40.1, (2, 12, 4))
+    key = lambda P: {tuple(np.round(p, 9)) for p in P}  # noqa: E731
+    assert key(m.nodes) == key(m.nodes * [1, -1, 1])
+    tets = {tuple(sorted(key(m.nodes[t]))) for t in m.tets[:, :4]}
+    mirrored = {tuple(sorted(key(m.nodes[t] * [1, -1, 1]))) for t in m.tets[:, :4]}
+    assert tets == mirrored
+
+
+def _twisted_tube(nu: float, phi: float = 0.1):
+    """The paper's bulk shell (7.5 .. 12.5 mm, h 40.1 mm) twisted by phi at a fixed length,
+    the plates turning rigidly but letting the ends contract radially (as Rivlin's solution
+    does): each plate node keeps its turned radial line as its one freedom."""
+    ri, ro, H = 7.5, 12.5, 40.1
+    m = tube(ri, ro, H, (2, 36, 8))
+    h = Hyperelastic(Assembler(m.nodes, m.tets), Material(3.63, nu))
+    g = m.groups
+    pl = Plates(m.nodes, ((g["top"], 0.0, 1.0), (g["bottom"], 0.0, 0.0)))
+    ties = []
+    for i in np.concatenate([g["top"], g["bottom"]]):
+        x, y, z = m.nodes[i]
+        t = phi if z > H / 2 else 0.0
+        er = np.array([math.cos(t) * x - math.sin(t) * y, math.sin(t) * x + math.cos(t) * y, 0])
+        ties.append((int(i), int(i), (er / math.hypot(x, y))[:, None]))
+    pr = Problem(h, free_map(h.asm.ndof, np.zeros(0, int), ties), pl, g["top"])
+    st = pr.solve(0.0, phi, pr.rest())
+    J = math.pi / 2 * (ro**4 - ri**4)
+    G_n = st.force_z * H**2 / (J * phi**2)  # F_n = G_n J (phi / h)^2
+    G_s = st.torque * H / (J * phi)  # F_s = tau / R = G_s J phi / (R h)
+    return G_n / h.mu, G_s / h.mu
+
+
+def test_a_bulk_tube_twisted_at_fixed_length_has_rivlins_normal_force():
+    """Rivlin (incompressible neo-Hookean tube, ends free to contract): N = mu J tau^2 / 2
+    pushing the plates apart and tau = mu J phi / h, so by the paper's definitions
+    G_n = mu / 2, G_s = mu and G_n / G_s = 1/2 (the paper's bulk shell: about 0.5). The FE
+    at nu = 0.49 lands within 3 %; docs/nonlinear.md gives the derivation and how nu and
+    bonded ends move it."""
+    g_n, g_s = _twisted_tube(0.49)
+    assert g_n == pytest.approx(0.5, rel=0.03)
+    assert g_s == pytest.approx(1.0, rel=0.01)
+    assert g_n / g_s == pytest.approx(0.5, rel=0.03)
+
+
+def _column(imperfection: float):
+    """A clamped-clamped column 1 x 2 x 40 mm, optionally bent by imperfection x its first
+    mode's shape (1 - cos 2 pi z / L) / 2 in the thin direction."""
+    t, w, L = 1.0, 2.0, 40.0
+    m = box(t, w, L, (2, 2, 24))
+    X = m.nodes.copy()
+    X[:, 0] += imperfection * t * 0.5 * (1 - np.cos(2 * np.pi * X[:, 2] / L))
+    h = Hyperelastic(Assembler(X, m.tets), RESIN)
+    g = m.groups
+    pl = Plates(X, ((g["top"], -1.0, 0.0), (g["bottom"], 0.0, 0.0)))
+    pr = Problem(h, free_map(h.asm.ndof, pl.dofs()), pl, g["top"])
+    return pr, t, w, L
+
+
+def test_the_elastica_past_buckling():
+    """Clamped-clamped elastica: P = 16 K(k)^2 EI / L^2 with the bending shortening
+    Delta / L = 2 (1 - E(k) / K(k)); the FE's shortening less its axial part P L / (E A)."""
+    pr, t, w, L = _column(0.005)
+    E, I, A = RESIN.youngs, w * t**3 / 12, w * t
+    P_cr = 4 * math.pi**2 * E * I / L**2
+    shorten = [0.006 * L, 0.02 * L]
+    states, _steps = follow(
+        pr, shorten, lambda prev, c: pr.solve(c, 0.0, prev), pr.rest(),
+        first=0.001 * L, largest=0.004 * L,
+    )
+    got = {round(s.control, 9): s for s in states}
+    for d in shorten:
+        st = got[round(d, 9)]
+        P = st.force_z
+        bend = d - P * L / (E * A)
+        m = brentq(lambda m: 2 * (1 - ellipe(m) / ellipk(m)) - bend / L, 1e-12, 0.99)
+        P_el = 16 * ellipk(m) ** 2 * E * I / L**2
+        assert P > P_cr * 0.97
+        assert P == pytest.approx(P_el, rel=0.02)
+
+
+def test_a_perfect_column_reports_its_lost_stability_at_eulers_load():
+    """No imperfection: the straight path goes on past buckling, and the tangent's inertia
+    says where it turned unstable (between the steps around P_cr / E A)."""
+    pr, t, w, L = _column(0.0)
+    E, I, A = RESIN.youngs, w * t**3 / 12, w * t
+    eps_cr = 4 * math.pi**2 * I / (A * L**2)
+    states, steps = follow(
+        pr, [2 * eps_cr * L], lambda prev, c: pr.solve(c, 0.0, prev), pr.rest(),
+        first=0.25 * eps_cr * L, largest=0.25 * eps_cr * L,
+    )
+    lost = [s for s in steps if "lost" in s.note]
+    assert len(lost) == 1
+    at = lost[0].control / L
+    assert eps_cr * 0.97 < at < eps_cr * 1.3
+    assert states[-1].negative_eigenvalues >= 1

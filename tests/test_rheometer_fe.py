@@ -1,0 +1,146 @@
+"""The nonlinear FE rheometer on a design: its wedge, its contact gap, a short real run through
+the CLI (files true to the JSON, the cache, the resume), and its refusals."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from metagen.cli import app
+from metagen.design import Design
+from metagen.fe.rheometer import Settings, body, compress
+from metagen.rheometer import fe as R
+
+runner = CliRunner()
+SMALL = Design(layers=2)  # the shortest part: the cheapest real wedge
+SHORT = Settings(delta_max=0.002, torsion_deltas=(0.002,), phis=(0.1,), first_step=0.002,
+                 largest_step=0.002)
+
+
+@pytest.fixture(scope="module")
+def small_body():
+    return body(SMALL, SHORT)
+
+
+def test_the_wedge_pairs_its_cut_faces_by_the_half_turn(small_body):
+    """Every tie maps a node to its partner at the mirrored height on the same cut, and the
+    seeded mode obeys the half-turn itself (so the imperfect part is C2-symmetric)."""
+    w = small_body.wedge
+    X, z0 = w.nodes, w.z_mid
+    for slave, master, R_ in w.ties:
+        if slave == master:
+            assert abs(X[slave, 2] - z0) < 1e-9
+            continue
+        assert np.allclose(X[slave, :2], X[master, :2], atol=1e-9)
+        assert X[slave, 2] == pytest.approx(2 * z0 - X[master, 2], abs=1e-9)
+        assert np.allclose(w.mode[slave], R_ @ w.mode[master], atol=1e-9)
+    assert abs(np.abs(w.mode).max() - 1.0) < 1e-12
+    assert w.delta_b_linear > 0
+
+
+def test_the_contact_gap_closes_under_a_uniform_squeeze(small_body):
+    """Scaling the part's height by 0.9 about mid-height brings facing walls 10 % closer
+    vertically: the gap must shrink, never grow."""
+    b = small_body
+    g0 = b.gap(b.X)
+    assert 0 < g0 < math.inf
+    x = b.X.copy()
+    x[:, 2] = b.wedge.z_mid + 0.9 * (x[:, 2] - b.wedge.z_mid)
+    assert b.gap(x) < g0
+
+
+def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeypatch):
+    monkeypatch.setenv("METAGEN_CACHE", str(tmp_path / "cache"))
+    args = ["test", "--tier", "fe", "--layers", "2", "--delta-max", "0.002", "--delta",
+            "0.001", "--out", str(tmp_path), "--name", "fe", "--json"]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.output)
+    for key in ("compression", "Yeff_pre_over_Y", "Yeff_plateau_over_Y", "delta_b",
+                "delta_c_contact", "twist_coefficient", "torsion", "imperfection", "mesh",
+                "solver", "seconds", "cached"):
+        assert key in data
+    assert set(data["compression"]) >= {"delta", "stress_over_Y", "twist_rad", "converged"}
+    # what was not reached is None with a reason, never a number
+    for key in ("delta_b", "delta_c_contact", "twist_coefficient", "Yeff_plateau_over_Y"):
+        assert data[key] is None and data["reasons"][key]
+    assert [t["delta"] for t in data["torsion"]] == [0.001]
+    assert data["torsion"][0]["G_s_over_Y"] > 0
+    assert "beyond --delta-max" in data["reasons"]["torsion@0.005"]
+    # the files as written say what the JSON says
+    folder = tmp_path / "fe"
+    on_disk = json.loads((folder / "fe_rheometer.json").read_text())
+    assert on_disk["torsion"] == data["torsion"]
+    rows = (folder / "fe_compression.csv").read_text().splitlines()
+    head = rows[0].split(",")
+    assert {"delta", "stress_over_Y", "iterations", "residual", "negative_eigenvalues"} <= set(
+        head
+    )
+    col = head.index("stress_over_Y")
+    got = [float(r.split(",")[col]) for r in rows[1:] if r.split(",")[col]]
+    assert got == pytest.approx(data["compression"]["stress_over_Y"], rel=1e-8)
+    for name in ("fe_compression", "fe_compression_clamped", "fe_torsion"):
+        assert (folder / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # a repeat is read from the cache
+    again = json.loads(runner.invoke(app, args).output)
+    assert again["cached"] is True and again["seconds"] < 1.0
+    assert again["torsion"] == data["torsion"]
+
+
+def test_an_interrupted_run_resumes_from_its_last_finished_experiment(tmp_path, monkeypatch):
+    calls = {"compress": 0}
+    real_compress, real_twist = R.compress, R.twist
+
+    def counting(*a, **k):
+        calls["compress"] += 1
+        return real_compress(*a, **k)
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(R, "compress", counting)
+    monkeypatch.setattr(R, "twist", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        R.run(SMALL, SHORT, cache=tmp_path)
+    assert calls["compress"] == 1 and list(tmp_path.glob("*.partial.json"))
+    # the free compression and its torsion starts must be recomputed (states are not
+    # stored), the finished torsion would not be: here none finished, so both run
+    monkeypatch.setattr(R, "twist", real_twist)
+    data = R.run(SMALL, SHORT, cache=tmp_path)
+    assert not list(tmp_path.glob("*.partial.json")) and data["cached"] is False
+    assert calls["compress"] == 3  # free again (the torsion needs its state), then clamped
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    imperfection=st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True).filter(
+            lambda x: not (0.0 <= x <= 0.5)
+        ),
+        st.just(0.1),
+    ),
+    delta_max=st.floats(allow_nan=True, allow_infinity=True).filter(
+        lambda x: not (0.001 <= x <= 0.4)
+    ),
+)
+def test_bad_fe_settings_are_refused_by_name_before_any_work(tmp_path_factory, imperfection,
+                                                              delta_max):
+    out = tmp_path_factory.mktemp("o")
+    res = runner.invoke(app, ["test", "--tier", "fe", "--imperfection", repr(imperfection),
+                              "--delta-max", repr(delta_max), "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    assert "Traceback" not in res.output
+    assert "--imperfection" in res.output or "--delta-max" in res.output
+    assert not any(out.iterdir())
+
+
+def test_compression_stops_where_the_walls_meet(monkeypatch, small_body):
+    """The stop rule: a state whose gap is closed ends the path there."""
+    b = small_body
+    monkeypatch.setattr(type(b.gap), "__call__", lambda self, x: -1.0)
+    recs, _steps, _kept, why, _st = compress(b, True)
+    assert why["reason"] == "the pore walls touched" and len(recs) == 2
