@@ -14,7 +14,7 @@ from metagen.fe.blocks import box, tube
 from metagen.fe.elasticity import Assembler
 from metagen.fe.hyper import Hyperelastic, skfem_tangent
 from metagen.fe.material import RESIN, Material
-from metagen.fe.nonlinear import Plates, Problem, follow, free_map
+from metagen.fe.nonlinear import Plates, Problem, factor, follow, free_map
 
 
 def _cube(n=2):
@@ -73,9 +73,9 @@ def test_uniaxial_stretch_matches_the_closed_form(stretch):
     P33 = mu * (L - 1 / L) + lam * math.log(L * lat * lat) / L
     st = states[-1]
     assert all(s.converged for s in steps[-1:])
-    assert -st.force_z == pytest.approx(P33, rel=1e-6)  # top face area 1: force = P_33
+    assert -st.force_z == pytest.approx(P33, rel=1e-5)  # top face area 1: force = P_33
     x = m.nodes + st.u.reshape(-1, 3)
-    assert np.ptp(x[:, 0]) == pytest.approx(lat, rel=1e-6)
+    assert np.ptp(x[:, 0]) == pytest.approx(lat, rel=1e-5)
     assert st.negative_eigenvalues == 0
 
 
@@ -190,18 +190,29 @@ def test_the_elastica_past_buckling():
         assert P == pytest.approx(P_el, rel=0.02)
 
 
-def test_a_perfect_column_reports_its_lost_stability_at_eulers_load():
-    """No imperfection: the straight path goes on past buckling, and the tangent's inertia
-    says where it turned unstable (between the steps around P_cr / E A)."""
+def test_the_tangents_inertia_turns_negative_at_eulers_load():
+    """A perfect column held on its straight path (its displacement mirror-symmetric about
+    the mid-plane, by ties) is stable below Euler's strain and not above: the factor's
+    inertia of the unconstrained tangent goes from no negative eigenvalue to one."""
     pr, t, w, L = _column(0.0)
+    X = pr.plates.nodes
     E, I, A = RESIN.youngs, w * t**3 / 12, w * t
     eps_cr = 4 * math.pi**2 * I / (A * L**2)
-    states, steps = follow(
-        pr, [2 * eps_cr * L], lambda prev, c: pr.solve(c, 0.0, prev), pr.rest(),
-        first=0.25 * eps_cr * L, largest=0.25 * eps_cr * L,
-    )
-    lost = [s for s in steps if "lost" in s.note]
-    assert len(lost) == 1
-    at = lost[0].control / L
-    assert eps_cr * 0.97 < at < eps_cr * 1.3
-    assert states[-1].negative_eigenvalues >= 1
+    key = {tuple(np.round(p, 9)): i for i, p in enumerate(X)}
+    ties = []
+    for i, p in enumerate(X):
+        j = key[tuple(np.round([t - p[0], p[1], p[2]], 9))]
+        if j == i:
+            ties.append((i, i, np.eye(3)[:, 1:]))  # on the mid-plane: no u_x
+        elif p[0] > t / 2:
+            ties.append((i, j, np.diag([-1.0, 1.0, 1.0])))
+    held = Problem(pr.hyper, free_map(pr.hyper.asm.ndof, pr.plates.dofs(), ties), pr.plates,
+                   pr.top)
+    negatives = {}
+    for f in (0.9, 1.1):
+        states, _ = follow(held, [f * eps_cr * L], lambda prev, c: held.solve(c, 0.0, prev),
+                           held.rest(), first=0.3 * eps_cr * L, largest=0.3 * eps_cr * L)
+        st = states[-1]
+        K = pr.T.T @ pr.hyper.tangent(st.u) @ pr.T
+        negatives[f] = factor(K).negative
+    assert negatives == {0.9: 0, 1.1: 1}

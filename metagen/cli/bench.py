@@ -16,6 +16,7 @@ class BenchWhat(StrEnum):
     model = "model"
     fe = "fe"
     fe_sweep = "fe-sweep"
+    fe_nonlinear = "fe-nonlinear"
     design = "design"
     all = "all"
 
@@ -112,6 +113,14 @@ def bench(
                 scheduler=scheduler,
                 progress=progress,
             )
+        if what == BenchWhat.fe_nonlinear:  # reads the nonlinear runs from their cache
+            from ..bench import fe_nonlinear as bench_nl
+
+            n = result["fe_nonlinear"] = bench_nl.run_fe_nonlinear(progress=progress)
+            blobs["fe_nonlinear.csv"] = csv_bytes(
+                [{k: v for k, v in r.items() if k != "factor_to_experiment"} for r in n["rows"]]
+            )
+            blobs["fe_nonlinear_tradeoff.png"] = bench_nl.chart_png(n)
         write_into(out, blobs)
         if json_out:
             C.echo(json_bytes(result).decode(), nl=False)
@@ -126,6 +135,10 @@ def bench(
                 C.echo(bench_design.format_design(result["design"]))
             if "fe_sweep" in result:
                 C.echo(bench_fe.format_sweep(result["fe_sweep"], Path(out) / "fe_domain"))
+            if "fe_nonlinear" in result:
+                from ..bench import fe_nonlinear as bench_nl
+
+                C.echo(bench_nl.format_fe_nonlinear(result["fe_nonlinear"]))
             if "design_verify" in result:
                 C.echo(bench_design.format_verify(result["design_verify"]))
             C.echo(f"tables and charts in {out}")

@@ -90,14 +90,14 @@ def free_map(ndof: int, prescribed: np.ndarray, ties=()) -> sp.csr_matrix:
         nq += 1
     for s, m, R in ties:
         R = np.asarray(R, float)
-        if s == m:  # a self-tied node: its own reduced unknowns
+        if s == m:  # a self-tied node: its own reduced unknowns (none where all are given)
             for j in range(R.shape[1]):
-                for i in range(3):
-                    if R[i, j] != 0.0 and not fixed[3 * s + i]:
-                        rows.append(3 * s + i)
-                        cols.append(nq)
-                        vals.append(R[i, j])
-                nq += 1
+                hit = [i for i in range(3) if R[i, j] != 0.0 and not fixed[3 * s + i]]
+                for i in hit:
+                    rows.append(3 * s + i)
+                    cols.append(nq)
+                    vals.append(R[i, j])
+                nq += bool(hit)
             continue
         for i in range(3):
             if fixed[3 * s + i]:
@@ -182,6 +182,16 @@ class Factor:
         if np.array_equal(lu.perm_r, lu.perm_c):
             self.negative = int(np.sum(lu.U.diagonal() < 0.0))
         self._lu = lu
+
+    def __del__(self):
+        # MKL holds PARDISO's factor outside Python's heap: free it with the object, or
+        # every factorisation of a long path stays allocated (a coarse run grew to 24 GB)
+        s = getattr(self, "_s", None)
+        if s is not None:
+            try:
+                s.free_memory(everything=True)
+            except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to free
+                pass
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         if self.kind == "PARDISO":
@@ -273,7 +283,8 @@ class Problem:
                 )
             if not math.isfinite(res):
                 break
-            if fac is None or res > MODIFIED_RATE * last:
+            stale = not (fac is None or res > MODIFIED_RATE * last)
+            if not stale:
                 fac = self._factor(h.tangent(u), dz, theta, f)
                 refreshes += 1
                 if fac.negative is not None:
@@ -301,6 +312,9 @@ class Problem:
                     break
                 step *= 0.5
             if not ok:
+                if stale:  # an old tangent's direction that does not descend: refresh it
+                    fac, last = None, math.inf
+                    continue
                 break
             q, theta = qn, tn
             self.stats["iterations"] += 1

@@ -1,0 +1,150 @@
+"""``metagen bench fe-nonlinear``: time against the error to the experiment's numbers for the
+three tiers that run the rheometer on the paper's design: the spring model with mapped
+constants (on this design the same as fe-anchored), the spring model with the linear FE
+tier's raw constants, and the nonlinear FE (read from its
+cache when it ran before; its time is then the run's own, as stored)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+# the paper's measurements (Ghorbani et al.: Figs. 2-3 and the text)
+EXPERIMENT = {
+    "Yeff_pre_over_Y": 0.095,
+    "delta_b": 0.012,
+    "Yeff_plateau_over_Y": 0.004,
+    "delta_c": 0.13,
+    "twist_coefficient": 4.9,
+    "largest_abs_G_n_over_G_s": 13.0,
+}
+
+
+def spring_numbers(p) -> dict:
+    """The same headline numbers from the spring model, measured the same way as the FE's."""
+    from ..model import chain
+    from ..model import experiments as X
+    from ..rheometer.fe import summarise
+
+    d = np.round(np.linspace(0.0, 0.2, 201), 10)
+    free = X.compression(p, d, clamped=False)
+    tor = X.fixed_gap_torsion(p, np.array([0.005, 0.03, 0.06, 0.10, 0.13]))
+    dc = chain.delta_c(p)
+    data = {
+        "compression": {"delta": d.tolist(), "stress_over_Y": list(free.sigma_over_Y),
+                        "twist_rad": list(free.phi)},
+        "delta_c_contact": None if dc is None or not math.isfinite(dc) else float(dc),
+        "torsion": [{"delta": float(x), "G_n_over_Y": float(n), "G_s_over_Y": float(s)}
+                    for x, n, s in zip(tor.delta, tor.G_n_over_Y, tor.G_s_over_Y, strict=True)
+                    if math.isfinite(n) and math.isfinite(s)],
+    }
+    out = summarise(data)
+    out["delta_c"] = data["delta_c_contact"]
+    return out
+
+
+def _errors(numbers: dict) -> dict:
+    """Each quantity's factor to the experiment (>= 1; None where the tier has none)."""
+    out = {}
+    for k, want in EXPERIMENT.items():
+        got = numbers.get(k)
+        if got is None or not math.isfinite(got) or got == 0:
+            out[k] = None
+        else:
+            r = abs(got) / want
+            out[k] = max(r, 1.0 / r)
+    return out
+
+
+def run_fe_nonlinear(progress=None) -> dict:
+    from ..calibration import cache_dir, params_for
+    from ..design import Design
+    from ..fe.rheometer import Settings
+    from ..rheometer import fe as R
+
+    design = Design()
+    rows = []
+    # on the paper's own design fe-anchored constants are the mapped ones by construction
+    # (anchored to this design), so the second spring row uses the raw FE constants
+    for source in ("mapped", "fe"):
+        if progress:
+            progress(f"spring model, {source} constants")
+        t = time.perf_counter()
+        p, _info = params_for(design, source)
+        t_const = time.perf_counter() - t
+        t = time.perf_counter()
+        nums = spring_numbers(p)
+        secs = time.perf_counter() - t
+        rows.append({"tier": f"spring model ({source})", "seconds": secs + t_const, **nums})
+    for level in ("coarse", "default"):
+        settings = Settings(level=level)
+        path = cache_dir() / "rheometer" / f"{R.cache_key(design, settings)}.json"
+        if not path.exists():
+            rows.append({"tier": f"nonlinear FE ({level})", "seconds": None,
+                         "note": f"not run: metagen test --tier fe --mesh {level}"})
+            continue
+        if progress:
+            progress(f"nonlinear FE ({level}), from its cache")
+        import json
+
+        data = json.loads(path.read_text())
+        rows.append({"tier": f"nonlinear FE ({level})", "seconds": data["seconds"],
+                     "delta_c": data["delta_c_contact"],
+                     **{k: data.get(k) for k in EXPERIMENT if k != "delta_c"}})
+    for r in rows:
+        r["factor_to_experiment"] = _errors(r)
+        f = [v for v in r["factor_to_experiment"].values() if v is not None]
+        r["worst_factor"] = max(f) if f else None
+        r["median_factor"] = float(np.median(f)) if f else None
+    return {"experiment": EXPERIMENT, "rows": rows}
+
+
+def format_fe_nonlinear(res: dict) -> str:
+    keys = list(EXPERIMENT)
+    lines = ["tier | seconds | " + " | ".join(keys) + " | median x | worst x"]
+    lines.append("experiment | | " + " | ".join(f"{EXPERIMENT[k]:g}" for k in keys) + " | |")
+    for r in res["rows"]:
+        if r.get("seconds") is None:
+            lines.append(f"{r['tier']} | {r.get('note', '')}")
+            continue
+        vals = []
+        for k in keys:
+            v = r.get(k)
+            vals.append("none" if v is None else f"{v:.4g}")
+        med, worst = r["median_factor"], r["worst_factor"]
+        lines.append(
+            f"{r['tier']} | {r['seconds']:.1f} | " + " | ".join(vals)
+            + f" | {'none' if med is None else f'{med:.2f}'}"
+            + f" | {'none' if worst is None else f'{worst:.2f}'}"
+        )
+    return "\n".join(lines)
+
+
+def chart_png(res: dict) -> bytes:
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for r in res["rows"]:
+        if r.get("seconds") is None or r.get("median_factor") is None:
+            continue
+        ax.scatter(r["seconds"], r["median_factor"], s=40)
+        ax.annotate(r["tier"], (r["seconds"], r["median_factor"]), fontsize=8,
+                    xytext=(4, 4), textcoords="offset points")
+    ax.set_xscale("log")
+    ax.axhline(2.0, color="r", lw=0.8, ls="--", label="the goal: within 2x")
+    ax.set_xlabel("seconds (this machine)")
+    ax.set_ylabel("median factor to the experiment")
+    ax.legend(fontsize=8)
+    ax.set_title("the paper's design: time against error to the experiment", fontsize=9)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
