@@ -45,6 +45,13 @@ class Plates:
         comps = [0, 1, 2] if self.clamped else [2]
         return np.unique(np.concatenate([3 * g[0][:, None] + comps for g in self.groups]).ravel())
 
+    def approach(self) -> np.ndarray:
+        """d motion / d dz: each group's dz_sign on its nodes' u_z."""
+        out = np.zeros(3 * len(self.nodes))
+        for idx, sz, _sr in self.groups:
+            out[3 * idx + 2] = sz
+        return out
+
     def motion(self, dz: float, theta: float, order: int = 0) -> np.ndarray:
         """The prescribed displacement (order 0) or its order-th theta derivative, as a full
         interleaved vector (zero off the plates)."""
@@ -125,6 +132,11 @@ class State:
     residual: float
     negative_eigenvalues: int | None  # the reduced tangent's inertia (None: not measured)
     control: float = 0.0  # the path's parameter at this state (delta or phi)
+    # the forces conjugate to the plates' controls, dW/d dz (N) and dW/d theta (N mm): the
+    # plates' reactions however the domain is cut (a symmetry's ties carry force and torque
+    # between a wedge's own top and bottom; the whole part's are copies x these)
+    dW_ddz: float = 0.0
+    dW_dtheta: float = 0.0
     passed_negative: int = 0  # the most negative eigenvalues of a tangent met on the way
     refreshes: int = 0  # tangents factored during the iterations (0: modified Newton only)
     tangent: object = field(default=None, repr=False)  # for the next step's predictor
@@ -280,6 +292,8 @@ class Problem:
                 return State(
                     u, q, dz, theta, -fz, tq, h.energy(u), it - 1, res, fac.negative,
                     tangent=K, factor=fac, passed_negative=passed, refreshes=refreshes,
+                    dW_ddz=float(self.plates.approach() @ f),
+                    dW_dtheta=float(self.plates.motion(dz, theta, 1) @ f),
                 )
             if not math.isfinite(res):
                 break

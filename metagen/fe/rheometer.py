@@ -311,12 +311,14 @@ def _record(b: Body, st, delta: float, phi: float) -> dict:
     area = math.pi * (d.r_outer**2 - d.r_inner**2)
     Y = b.settings.material.youngs
     x = b.X + st.u.reshape(-1, 3)
+    # the part's plate force and torque: copies x the wedge's forces conjugate to the plates'
+    # approach and turn (its top plate alone is not the part's: the cuts' ties carry some)
     return {
         "delta": delta,
         "phi_rad": phi,
-        "force_N": n * st.force_z,
-        "stress_over_Y": n * st.force_z / (area * Y),
-        "torque_N_mm": n * st.torque,
+        "force_N": n * st.dW_ddz,
+        "stress_over_Y": n * st.dW_ddz / (area * Y),
+        "torque_N_mm": n * st.dW_dtheta,
         "twist_rad": st.theta,
         "ring_rotation_rad": ring_rotations(d, b.X, st.u.reshape(-1, 3)),
         "gap_mm": b.gap(x),
