@@ -91,6 +91,7 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
     assert again["torsion"] == data["torsion"]
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_resumes_from_its_last_finished_experiment(tmp_path, monkeypatch):
     calls = {"compress": 0}
     real_compress, real_twist = R.compress, R.twist

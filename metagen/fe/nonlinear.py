@@ -23,10 +23,10 @@ import scipy.sparse.linalg as spla
 from .errors import FESolveError
 from .hyper import Hyperelastic
 
-MAX_ITER = 20
+MAX_ITER = 14
 PARDISO_FROM = 20000  # unknowns: below this SuperLU is faster (PARDISO's set-up dominates)
 MODIFIED_RATE = 0.3  # a modified-Newton iteration must cut the residual by this, else refresh
-RTOL = 1e-6  # residual over the largest nodal force
+RTOL = 1e-5  # residual over the largest nodal force (a buckled plateau stalls near 1e-6)
 GROW, CUT = 1.6, 0.5
 MIN_STEP_FRACTION = 1e-4  # of the first step: below this a path gives up
 

@@ -71,7 +71,7 @@ class Settings:
         if not (0.0 < self.delta_max < 0.5):
             raise FEError(f"delta_max {self.delta_max!r}: expected 0 .. 0.5")
         for d in self.torsion_deltas:
-            if not (0.0 <= d < self.delta_max):
+            if not (0.0 <= d <= self.delta_max):
                 raise FEError(f"torsion pre-compression {d!r}: expected 0 .. delta_max")
 
     def to_dict(self) -> dict:
@@ -378,6 +378,7 @@ def twist(b: Body, start, delta: float, progress=None):
     pr = b.problem(False)
     dz, theta0 = start.dz, start.theta
     start.control = 0.0
+    start.drop_tangent()  # its factor may be a torque-free problem's (one unknown more)
     records = [_record(b, start, delta, 0.0)]
     phis = [p for p in s.phis if p < s.phi_max] + [s.phi_max]
 

@@ -172,7 +172,10 @@ def run(
     torsion_names = [f"torsion@{d:g}" for d in keep]
     kept = {}
     if "free" not in partial or not all(n in partial for n in torsion_names):
-        recs, steps, kept, why, st = compress(b, True, keep=keep, progress=tick("free"))
+        recs, steps, kept, why, st = compress(
+            b, True, keep=keep, progress=tick("free"),
+            checkpoint=lambda r: save("free_so_far", r),
+        )
         save("free", {"records": recs, "steps": [asdict(s) for s in steps], "why": why,
                       "stats": st})
     free = partial["free"]
