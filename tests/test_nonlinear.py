@@ -65,17 +65,21 @@ def test_uniaxial_stretch_matches_the_closed_form(stretch):
     pres = np.unique(np.concatenate([pl.dofs(), 3 * g["x0"], 3 * g["y0"] + 1]))
     pr = Problem(h, free_map(h.asm.ndof, pres), pl, g["top"])
     states, steps = follow(
-        pr, [stretch - 1.0], lambda prev, c: pr.solve(c, 0.0, prev), pr.rest(),
-        first=0.1, largest=0.2,
+        pr,
+        [stretch - 1.0],
+        lambda prev, c: pr.solve(c, 0.0, prev, rtol=1e-10),
+        pr.rest(),
+        first=0.1,
+        largest=0.2,
     )
     mu, lam, L = RESIN.mu, RESIN.lam, stretch
     lat = brentq(lambda x: mu * (x - 1 / x) + lam * math.log(L * x * x) / x, 0.3, 2.0)
     P33 = mu * (L - 1 / L) + lam * math.log(L * lat * lat) / L
     st = states[-1]
     assert all(s.converged for s in steps[-1:])
-    assert -st.force_z == pytest.approx(P33, rel=1e-5)  # top face area 1: force = P_33
+    assert -st.force_z == pytest.approx(P33, rel=1e-8)  # top face area 1: force = P_33
     x = m.nodes + st.u.reshape(-1, 3)
-    assert np.ptp(x[:, 0]) == pytest.approx(lat, rel=1e-5)
+    assert np.ptp(x[:, 0]) == pytest.approx(lat, rel=1e-8)
     assert st.negative_eigenvalues == 0
 
 
@@ -176,15 +180,19 @@ def test_the_elastica_past_buckling():
     P_cr = 4 * math.pi**2 * E * I / L**2
     shorten = [0.006 * L, 0.02 * L]
     states, _steps = follow(
-        pr, shorten, lambda prev, c: pr.solve(c, 0.0, prev), pr.rest(),
-        first=0.001 * L, largest=0.004 * L,
+        pr,
+        shorten,
+        lambda prev, c: pr.solve(c, 0.0, prev),
+        pr.rest(),
+        first=0.001 * L,
+        largest=0.004 * L,
     )
     got = {round(s.control, 9): s for s in states}
     for d in shorten:
         st = got[round(d, 9)]
         P = st.force_z
         bend = d - P * L / (E * A)
-        m = brentq(lambda m: 2 * (1 - ellipe(m) / ellipk(m)) - bend / L, 1e-12, 0.99)
+        m = brentq(lambda m, b=bend: 2 * (1 - ellipe(m) / ellipk(m)) - b / L, 1e-12, 0.99)
         P_el = 16 * ellipk(m) ** 2 * E * I / L**2
         assert P > P_cr * 0.97
         assert P == pytest.approx(P_el, rel=0.02)
@@ -196,7 +204,7 @@ def test_the_tangents_inertia_turns_negative_at_eulers_load():
     inertia of the unconstrained tangent goes from no negative eigenvalue to one."""
     pr, t, w, L = _column(0.0)
     X = pr.plates.nodes
-    E, I, A = RESIN.youngs, w * t**3 / 12, w * t
+    I, A = w * t**3 / 12, w * t
     eps_cr = 4 * math.pi**2 * I / (A * L**2)
     key = {tuple(np.round(p, 9)): i for i, p in enumerate(X)}
     ties = []
@@ -206,12 +214,17 @@ def test_the_tangents_inertia_turns_negative_at_eulers_load():
             ties.append((i, i, np.eye(3)[:, 1:]))  # on the mid-plane: no u_x
         elif p[0] > t / 2:
             ties.append((i, j, np.diag([-1.0, 1.0, 1.0])))
-    held = Problem(pr.hyper, free_map(pr.hyper.asm.ndof, pr.plates.dofs(), ties), pr.plates,
-                   pr.top)
+    held = Problem(pr.hyper, free_map(pr.hyper.asm.ndof, pr.plates.dofs(), ties), pr.plates, pr.top)
     negatives = {}
     for f in (0.9, 1.1):
-        states, _ = follow(held, [f * eps_cr * L], lambda prev, c: held.solve(c, 0.0, prev),
-                           held.rest(), first=0.3 * eps_cr * L, largest=0.3 * eps_cr * L)
+        states, _ = follow(
+            held,
+            [f * eps_cr * L],
+            lambda prev, c: held.solve(c, 0.0, prev),
+            held.rest(),
+            first=0.3 * eps_cr * L,
+            largest=0.3 * eps_cr * L,
+        )
         st = states[-1]
         K = pr.T.T @ pr.hyper.tangent(st.u) @ pr.T
         negatives[f] = factor(K).negative

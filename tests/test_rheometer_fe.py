@@ -17,8 +17,9 @@ from metagen.rheometer import fe as R
 
 runner = CliRunner()
 SMALL = Design(layers=2)  # the shortest part: the cheapest real wedge
-SHORT = Settings(delta_max=0.002, torsion_deltas=(0.002,), phis=(0.1,), first_step=0.002,
-                 largest_step=0.002)
+SHORT = Settings(
+    delta_max=0.002, torsion_deltas=(0.002,), phis=(0.1,), first_step=0.002, largest_step=0.002
+)
 
 
 @pytest.fixture(scope="module")
@@ -55,14 +56,39 @@ def test_the_contact_gap_closes_under_a_uniform_squeeze(small_body):
 
 def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeypatch):
     monkeypatch.setenv("METAGEN_CACHE", str(tmp_path / "cache"))
-    args = ["test", "--tier", "fe", "--layers", "2", "--delta-max", "0.002", "--delta",
-            "0.001", "--out", str(tmp_path), "--name", "fe", "--json"]
+    args = [
+        "test",
+        "--tier",
+        "fe",
+        "--layers",
+        "2",
+        "--delta-max",
+        "0.002",
+        "--delta",
+        "0.001",
+        "--out",
+        str(tmp_path),
+        "--name",
+        "fe",
+        "--json",
+    ]
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     data = json.loads(res.output)
-    for key in ("compression", "Yeff_pre_over_Y", "Yeff_plateau_over_Y", "delta_b",
-                "delta_c_contact", "twist_coefficient", "torsion", "imperfection", "mesh",
-                "solver", "seconds", "cached"):
+    for key in (
+        "compression",
+        "Yeff_pre_over_Y",
+        "Yeff_plateau_over_Y",
+        "delta_b",
+        "delta_c_contact",
+        "twist_coefficient",
+        "torsion",
+        "imperfection",
+        "mesh",
+        "solver",
+        "seconds",
+        "cached",
+    ):
         assert key in data
     assert set(data["compression"]) >= {"delta", "stress_over_Y", "twist_rad", "converged"}
     # what was not reached is None with a reason, never a number
@@ -77,9 +103,7 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
     assert on_disk["torsion"] == data["torsion"]
     rows = (folder / "fe_compression.csv").read_text().splitlines()
     head = rows[0].split(",")
-    assert {"delta", "stress_over_Y", "iterations", "residual", "negative_eigenvalues"} <= set(
-        head
-    )
+    assert {"delta", "stress_over_Y", "iterations", "residual", "negative_eigenvalues"} <= set(head)
     col = head.index("stress_over_Y")
     got = [float(r.split(",")[col]) for r in rows[1:] if r.split(",")[col]]
     assert got == pytest.approx(data["compression"]["stress_over_Y"], rel=1e-8)
@@ -119,20 +143,31 @@ def test_an_interrupted_run_resumes_from_its_last_finished_experiment(tmp_path, 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     imperfection=st.one_of(
-        st.floats(allow_nan=True, allow_infinity=True).filter(
-            lambda x: not (0.0 <= x <= 0.5)
-        ),
+        st.floats(allow_nan=True, allow_infinity=True).filter(lambda x: not (0.0 <= x <= 0.5)),
         st.just(0.1),
     ),
     delta_max=st.floats(allow_nan=True, allow_infinity=True).filter(
         lambda x: not (0.001 <= x <= 0.4)
     ),
 )
-def test_bad_fe_settings_are_refused_by_name_before_any_work(tmp_path_factory, imperfection,
-                                                              delta_max):
+def test_bad_fe_settings_are_refused_by_name_before_any_work(
+    tmp_path_factory, imperfection, delta_max
+):
     out = tmp_path_factory.mktemp("o")
-    res = runner.invoke(app, ["test", "--tier", "fe", "--imperfection", repr(imperfection),
-                              "--delta-max", repr(delta_max), "--out", str(out)])
+    res = runner.invoke(
+        app,
+        [
+            "test",
+            "--tier",
+            "fe",
+            "--imperfection",
+            repr(imperfection),
+            "--delta-max",
+            repr(delta_max),
+            "--out",
+            str(out),
+        ],
+    )
     assert res.exit_code == 2, res.output
     assert "Traceback" not in res.output
     assert "--imperfection" in res.output or "--delta-max" in res.output

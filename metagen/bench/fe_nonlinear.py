@@ -33,12 +33,17 @@ def spring_numbers(p) -> dict:
     tor = X.fixed_gap_torsion(p, np.array([0.005, 0.03, 0.06, 0.10, 0.13]))
     dc = chain.delta_c(p)
     data = {
-        "compression": {"delta": d.tolist(), "stress_over_Y": list(free.sigma_over_Y),
-                        "twist_rad": list(free.phi)},
+        "compression": {
+            "delta": d.tolist(),
+            "stress_over_Y": list(free.sigma_over_Y),
+            "twist_rad": list(free.phi),
+        },
         "delta_c_contact": None if dc is None or not math.isfinite(dc) else float(dc),
-        "torsion": [{"delta": float(x), "G_n_over_Y": float(n), "G_s_over_Y": float(s)}
-                    for x, n, s in zip(tor.delta, tor.G_n_over_Y, tor.G_s_over_Y, strict=True)
-                    if math.isfinite(n) and math.isfinite(s)],
+        "torsion": [
+            {"delta": float(x), "G_n_over_Y": float(n), "G_s_over_Y": float(s)}
+            for x, n, s in zip(tor.delta, tor.G_n_over_Y, tor.G_s_over_Y, strict=True)
+            if math.isfinite(n) and math.isfinite(s)
+        ],
     }
     out = summarise(data)
     out["delta_c"] = data["delta_c_contact"]
@@ -82,17 +87,27 @@ def run_fe_nonlinear(progress=None) -> dict:
         settings = Settings(level=level)
         path = cache_dir() / "rheometer" / f"{R.cache_key(design, settings)}.json"
         if not path.exists():
-            rows.append({"tier": f"nonlinear FE ({level})", "seconds": None,
-                         "note": f"not run: metagen test --tier fe --mesh {level}"})
+            rows.append(
+                {
+                    "tier": f"nonlinear FE ({level})",
+                    "seconds": None,
+                    "note": f"not run: metagen test --tier fe --mesh {level}",
+                }
+            )
             continue
         if progress:
             progress(f"nonlinear FE ({level}), from its cache")
         import json
 
         data = json.loads(path.read_text())
-        rows.append({"tier": f"nonlinear FE ({level})", "seconds": data["seconds"],
-                     "delta_c": data["delta_c_contact"],
-                     **{k: data.get(k) for k in EXPERIMENT if k != "delta_c"}})
+        rows.append(
+            {
+                "tier": f"nonlinear FE ({level})",
+                "seconds": data["seconds"],
+                "delta_c": data["delta_c_contact"],
+                **{k: data.get(k) for k in EXPERIMENT if k != "delta_c"},
+            }
+        )
     for r in rows:
         r["factor_to_experiment"] = _errors(r)
         f = [v for v in r["factor_to_experiment"].values() if v is not None]
@@ -115,7 +130,8 @@ def format_fe_nonlinear(res: dict) -> str:
             vals.append("none" if v is None else f"{v:.4g}")
         med, worst = r["median_factor"], r["worst_factor"]
         lines.append(
-            f"{r['tier']} | {r['seconds']:.1f} | " + " | ".join(vals)
+            f"{r['tier']} | {r['seconds']:.1f} | "
+            + " | ".join(vals)
             + f" | {'none' if med is None else f'{med:.2f}'}"
             + f" | {'none' if worst is None else f'{worst:.2f}'}"
         )
@@ -135,8 +151,13 @@ def chart_png(res: dict) -> bytes:
         if r.get("seconds") is None or r.get("median_factor") is None:
             continue
         ax.scatter(r["seconds"], r["median_factor"], s=40)
-        ax.annotate(r["tier"], (r["seconds"], r["median_factor"]), fontsize=8,
-                    xytext=(4, 4), textcoords="offset points")
+        ax.annotate(
+            r["tier"],
+            (r["seconds"], r["median_factor"]),
+            fontsize=8,
+            xytext=(4, 4),
+            textcoords="offset points",
+        )
     ax.set_xscale("log")
     ax.axhline(2.0, color="r", lw=0.8, ls="--", label="the goal: within 2x")
     ax.set_xlabel("seconds (this machine)")

@@ -178,8 +178,7 @@ def test_harness(
     delta_max: Annotated[
         float,
         typer.Option(
-            help="With --tier fe: where the compression stops if the pore walls have not "
-            "met.",
+            help="With --tier fe: where the compression stops if the pore walls have not met.",
             metavar="STRAIN",
         ),
     ] = 0.2,

@@ -25,13 +25,17 @@ def _fe_settings(level: str, imperfection: float, delta: str | None, delta_max: 
         bad = [float(x) for x in extra if x >= delta_max]
         if bad:
             raise ParameterError(
-                "--delta", delta, f"pre-compressions below the compression's end ({delta_max:g})",
+                "--delta",
+                delta,
+                f"pre-compressions below the compression's end ({delta_max:g})",
                 f"The first bad value is {bad[0]:g}.",
             )
         deltas |= {round(float(x), 12) for x in extra}
     # the defaults beyond a shorter compression are reported as not reached
     return Settings(
-        level=level, imperfection=imperfection, delta_max=delta_max,
+        level=level,
+        imperfection=imperfection,
+        delta_max=delta_max,
         torsion_deltas=tuple(sorted(d for d in deltas if d < delta_max)),
     )
 
@@ -58,7 +62,12 @@ def _spring(resolved, deltas):
 
 
 def run_fe(
-    opts: dict, name, out: Path, level: str, imperfection: float, delta_max: float,
+    opts: dict,
+    name,
+    out: Path,
+    level: str,
+    imperfection: float,
+    delta_max: float,
     json_out: bool,
 ):
     with C.guard("running the nonlinear FE rheometer", opts):
@@ -72,7 +81,9 @@ def run_fe(
         settings = _fe_settings(level, imperfection, opts["delta"], delta_max)
         with C.progress_bar("nonlinear FE") as update:
             data = R.run(
-                resolved.design, settings, cache=cache_dir() / "rheometer",
+                resolved.design,
+                settings,
+                cache=cache_dir() / "rheometer",
                 progress=lambda f, stage: update(f),
             )
         from ..fe.rheometer import TORSION_DELTAS
@@ -80,8 +91,7 @@ def run_fe(
         for d in TORSION_DELTAS:
             if d >= settings.delta_max:
                 data["reasons"][f"torsion@{d:g}"] = (
-                    f"a default pre-compression beyond --delta-max {settings.delta_max:g}: "
-                    "not run"
+                    f"a default pre-compression beyond --delta-max {settings.delta_max:g}: not run"
                 )
         spring, why = _spring(resolved, settings.torsion_deltas)
         data["spring_model"] = spring
@@ -96,33 +106,56 @@ def run_fe(
         r = data["reasons"]
 
         def q(key, spec):
-            return C.fmt(data.get(key), spec) if data.get(key) is not None else (
-                "none: " + r.get(key, "not reached")
+            return (
+                C.fmt(data.get(key), spec)
+                if data.get(key) is not None
+                else ("none: " + r.get(key, "not reached"))
             )
 
         rows = [
             ("tier", data["tier"]),
-            ("mesh", f"{settings.level}: {data['mesh']['elements']} elements, "
-                     f"{data['mesh']['unknowns']} unknowns ({data['mesh']['domain']})"),
-            ("imperfection", f"{settings.imperfection:g} x the thinnest hinge "
-                             f"({data['imperfection']['amplitude_mm']:.4f} mm)"),
-            ("Y_eff / Y", f"{q('Yeff_pre_over_Y', '.4f')} before buckling, "
-                          f"{q('Yeff_plateau_over_Y', '.5f')} on the plateau"),
-            ("delta_b", f"{q('delta_b', '.4f')} (twist fit; linear FE {data['delta_b_linear']:.4f})"),
+            (
+                "mesh",
+                f"{settings.level}: {data['mesh']['elements']} elements, "
+                f"{data['mesh']['unknowns']} unknowns ({data['mesh']['domain']})",
+            ),
+            (
+                "imperfection",
+                f"{settings.imperfection:g} x the thinnest hinge "
+                f"({data['imperfection']['amplitude_mm']:.4f} mm)",
+            ),
+            (
+                "Y_eff / Y",
+                f"{q('Yeff_pre_over_Y', '.4f')} before buckling, "
+                f"{q('Yeff_plateau_over_Y', '.5f')} on the plateau",
+            ),
+            (
+                "delta_b",
+                f"{q('delta_b', '.4f')} (twist fit; linear FE {data['delta_b_linear']:.4f})",
+            ),
             ("twist", "phi = " + q("twist_coefficient", ".3f") + " sqrt(delta - delta_b)"),
             ("delta_c", q("delta_c_contact", ".4f") + " (pore walls meet)"),
             ("compression", data["compression"]["stopped"]),
         ]
         for t in data["torsion"]:
-            rows.append((f"G at {t['delta']:g}",
-                         f"G_n/Y {t['G_n_over_Y']:+.5f}, G_s/Y {t['G_s_over_Y']:+.5f}"))
+            rows.append(
+                (
+                    f"G at {t['delta']:g}",
+                    f"G_n/Y {t['G_n_over_Y']:+.5f}, G_s/Y {t['G_s_over_Y']:+.5f}",
+                )
+            )
         for k, v in r.items():
             if k.startswith("torsion@"):
                 rows.append((k, "none: " + v))
         sv = data["solver"]
-        rows.append(("solver", f"{sv['steps']} steps, {sv['newton_iterations']} Newton "
-                               f"iterations, {len(sv['failures'])} events (cut steps, "
-                               "stability) in the CSVs"))
+        rows.append(
+            (
+                "solver",
+                f"{sv['steps']} steps, {sv['newton_iterations']} Newton "
+                f"iterations, {len(sv['failures'])} events (cut steps, "
+                "stability) in the CSVs",
+            )
+        )
         rows.append(("time", f"{data['seconds']:.1f} s" + (" (cached)" if data["cached"] else "")))
         rows += [("wrote", str(f)) for f in files]
         C.echo(C.table(rows))

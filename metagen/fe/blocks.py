@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .geometry import FEMesh, MeshSize, Domain
+from .geometry import Domain, FEMesh, MeshSize
 
 # the six tetrahedra of the unit cube about its diagonal 0-7 (corner c = x + 2 y + 4 z)
 _KUHN = np.array(
@@ -58,9 +58,7 @@ def _orient(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
 
 
 def _mesh(nodes, tets, groups, z_top) -> FEMesh:
-    return FEMesh(
-        nodes, tets, groups, {}, Domain(0, None, False), MeshSize(), z_top, 0.5 * z_top
-    )
+    return FEMesh(nodes, tets, groups, {}, Domain(0, None, False), MeshSize(), z_top, 0.5 * z_top)
 
 
 def box(lx: float, ly: float, lz: float, n: tuple[int, int, int]) -> FEMesh:

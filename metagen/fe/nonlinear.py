@@ -62,15 +62,20 @@ class Plates:
             c, s = math.cos(t), math.sin(t)
             if order == 0:
                 u = np.column_stack(
-                    [c * X[:, 0] - s * X[:, 1] - X[:, 0], s * X[:, 0] + c * X[:, 1] - X[:, 1],
-                     np.full(len(X), sz * dz)]
+                    [
+                        c * X[:, 0] - s * X[:, 1] - X[:, 0],
+                        s * X[:, 0] + c * X[:, 1] - X[:, 1],
+                        np.full(len(X), sz * dz),
+                    ]
                 )
             elif order == 1:
-                u = sr * np.column_stack([-s * X[:, 0] - c * X[:, 1], c * X[:, 0] - s * X[:, 1],
-                                          np.zeros(len(X))])
+                u = sr * np.column_stack(
+                    [-s * X[:, 0] - c * X[:, 1], c * X[:, 0] - s * X[:, 1], np.zeros(len(X))]
+                )
             else:
-                u = sr**2 * np.column_stack([-c * X[:, 0] + s * X[:, 1],
-                                             -s * X[:, 0] - c * X[:, 1], np.zeros(len(X))])
+                u = sr**2 * np.column_stack(
+                    [-c * X[:, 0] + s * X[:, 1], -s * X[:, 0] - c * X[:, 1], np.zeros(len(X))]
+                )
             if not self.clamped:
                 u[:, :2] = 0.0
             out[(3 * idx[:, None] + np.arange(3)).ravel()] = u.ravel()
@@ -240,8 +245,20 @@ class Problem:
         u = np.zeros(self.hyper.asm.ndof)
         K = self.hyper.tangent(u)
         fac = self._factor(K, 0.0, 0.0, u)
-        return State(u, np.zeros(self.T.shape[1]), 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0,
-                     fac.negative, tangent=K, factor=fac)
+        return State(
+            u,
+            np.zeros(self.T.shape[1]),
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0,
+            0.0,
+            fac.negative,
+            tangent=K,
+            factor=fac,
+        )
 
     def displacement(self, q, dz, theta):
         return self.T @ q + self.plates.motion(dz, theta)
@@ -290,8 +307,20 @@ class Problem:
                 K = h.tangent(u)
                 fac = self._factor(K, dz, theta, f)
                 return State(
-                    u, q, dz, theta, -fz, tq, h.energy(u), it - 1, res, fac.negative,
-                    tangent=K, factor=fac, passed_negative=passed, refreshes=refreshes,
+                    u,
+                    q,
+                    dz,
+                    theta,
+                    -fz,
+                    tq,
+                    h.energy(u),
+                    it - 1,
+                    res,
+                    fac.negative,
+                    tangent=K,
+                    factor=fac,
+                    passed_negative=passed,
+                    refreshes=refreshes,
                     dW_ddz=float(self.plates.approach() @ f),
                     dW_dtheta=float(self.plates.motion(dz, theta, 1) @ f),
                 )
@@ -426,4 +455,3 @@ def follow(
         if stop is not None and stop(st):
             break
     return states, steps
-

@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree
 
 from ..design import Design
 from .elasticity import Assembler
-from .errors import FEError, FESolveError
+from .errors import FEError
 from .geometry import REDUCED, FEMesh, MeshSize, mesh_design
 from .hyper import Hyperelastic
 from .material import RESIN, Material
@@ -183,10 +183,10 @@ class Gap:
     the wall nodes near a cut are paired with the half-turn images of those across it too. The
     signed gap of a pair is their separation along the reference direction between them."""
 
-    def __init__(self, nodes: np.ndarray, tets: np.ndarray, cuts: dict, z_mid: float,
-                 reach: float):
-        faces = np.vstack([tets[:, [0, 1, 2]], tets[:, [0, 1, 3]], tets[:, [0, 2, 3]],
-                           tets[:, [1, 2, 3]]])
+    def __init__(self, nodes: np.ndarray, tets: np.ndarray, cuts: dict, z_mid: float, reach: float):
+        faces = np.vstack(
+            [tets[:, [0, 1, 2]], tets[:, [0, 1, 3]], tets[:, [0, 2, 3]], tets[:, [1, 2, 3]]]
+        )
         opp = np.concatenate([tets[:, 3], tets[:, 2], tets[:, 1], tets[:, 0]])
         key = np.sort(faces, axis=1)
         _, first, count = np.unique(key, axis=0, return_index=True, return_counts=True)
@@ -302,8 +302,9 @@ def body(design: Design, settings: Settings, w: Wedge | None = None) -> Body:
     plates = Plates(X, ((w.top, -0.5, 0.5), (w.bottom, 0.5, -0.5)), clamped=True)
     T = free_map(3 * len(X), plates.dofs(), w.ties)
     reach = max(1.0, 0.6 * design.c)
-    return Body(design, settings, w, X, hyper, T, plates, Gap(X, w.tets, w.cuts, w.z_mid, reach),
-                amp)
+    return Body(
+        design, settings, w, X, hyper, T, plates, Gap(X, w.tets, w.cuts, w.z_mid, reach), amp
+    )
 
 
 def _record(b: Body, st, delta: float, phi: float) -> dict:
@@ -365,8 +366,9 @@ def compress(b: Body, free_rotation: bool, keep=(), progress=None, checkpoint=No
             return True
         return False
 
-    _states, steps = follow(pr, targets, at, rest, first=s.first_step, largest=s.largest_step,
-                            on_state=seen, stop=stop)
+    _states, steps = follow(
+        pr, targets, at, rest, first=s.first_step, largest=s.largest_step, on_state=seen, stop=stop
+    )
     why["initial_gap_mm"] = g0
     return records, steps, kept, why, pr.stats
 

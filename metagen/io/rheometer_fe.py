@@ -21,8 +21,9 @@ def _rows(curve: dict, extra: dict | None = None) -> list[dict]:
     n = len(curve["delta"])
     rows = []
     for i in range(n):
-        r = {k: curve[k][i] for k in ("delta", "stress_over_Y", "twist_rad", "gap_mm")
-             if k in curve}
+        r = {
+            k: curve[k][i] for k in ("delta", "stress_over_Y", "twist_rad", "gap_mm") if k in curve
+        }
         if "phi_rad" in curve:
             r["phi_rad"] = curve["phi_rad"][i]
             r["force_N"] = curve["force_N"][i]
@@ -40,11 +41,16 @@ def _rows(curve: dict, extra: dict | None = None) -> list[dict]:
 
 def _events(data: dict, experiment: str) -> list[dict]:
     return [
-        {"delta" if "torsion" not in experiment else "phi_rad": f["control"],
-         "converged": f["converged"], "iterations": f["iterations"],
-         "residual": f["residual"], "negative_eigenvalues": f["negative_eigenvalues"],
-         "event": f["note"]}
-        for f in data["solver"]["failures"] if f["experiment"] == experiment
+        {
+            "delta" if "torsion" not in experiment else "phi_rad": f["control"],
+            "converged": f["converged"],
+            "iterations": f["iterations"],
+            "residual": f["residual"],
+            "negative_eigenvalues": f["negative_eigenvalues"],
+            "event": f["note"],
+        }
+        for f in data["solver"]["failures"]
+        if f["experiment"] == experiment
     ]
 
 

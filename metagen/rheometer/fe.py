@@ -30,8 +30,8 @@ import numpy as np
 from ..design import Design
 from ..fe.rheometer import RHEOMETER_VERSION, Settings, body, compress, moduli, twist
 
-PLATEAU_FROM = 1.5  # the plateau's slope is taken from delta = 1.5 delta_b ...
-PLATEAU_TO = 0.8  # ... to 0.8 of the last strain reached (or of delta_c)
+PLATEAU_FROM = 1.3  # the plateau's slope is taken from delta = 1.3 delta_b ...
+PLATEAU_TO = 0.9  # ... to 0.9 of delta_c (or to the last strain reached)
 
 
 def cache_key(design: Design, settings: Settings) -> str:
@@ -81,20 +81,22 @@ def summarise(data: dict) -> dict:
         reasons["delta_b"] = reasons["twist_coefficient"] = (
             "the top did not twist before the compression stopped: no buckling in the twist mode"
         )
+    # before buckling: sigma = Y_eff delta through the origin, over the states up to half the
+    # onset (one state suffices)
     pre = (d > 0) & (d <= (0.5 * db if db else 0.5 * d.max()))
-    Ypre = float(np.polyfit(d[pre], s[pre], 1)[0]) if pre.sum() >= 2 else None
+    Ypre = float(np.sum(s[pre] * d[pre]) / np.sum(d[pre] ** 2)) if pre.any() else None
     if Ypre is None:
-        reasons["Yeff_pre_over_Y"] = "fewer than two states before half the onset"
+        reasons["Yeff_pre_over_Y"] = "no state before half the onset"
     dc = data["delta_c_contact"]
     plateau = None
     if db is not None:
-        end = PLATEAU_TO * (dc if dc is not None else d.max())
+        end = PLATEAU_TO * dc if dc is not None else d.max()
         sel = (d >= PLATEAU_FROM * db) & (d <= end)
         if sel.sum() >= 2:
             plateau = float(np.polyfit(d[sel], s[sel], 1)[0])
         else:
             reasons["Yeff_plateau_over_Y"] = (
-                "fewer than two states between 1.5 delta_b and 0.8 of the last strain reached"
+                "fewer than two states between 1.3 delta_b and 0.9 delta_c (or the last strain)"
             )
     else:
         reasons["Yeff_plateau_over_Y"] = "no buckling, so no plateau"
@@ -173,11 +175,15 @@ def run(
     kept = {}
     if "free" not in partial or not all(n in partial for n in torsion_names):
         recs, steps, kept, why, st = compress(
-            b, True, keep=keep, progress=tick("free"),
+            b,
+            True,
+            keep=keep,
+            progress=tick("free"),
             checkpoint=lambda r: save("free_so_far", r),
         )
-        save("free", {"records": recs, "steps": [asdict(s) for s in steps], "why": why,
-                      "stats": st})
+        save(
+            "free", {"records": recs, "steps": [asdict(s) for s in steps], "why": why, "stats": st}
+        )
     free = partial["free"]
     tick("free")(1.0)
     # --- torsions at a fixed gap from the torque-free states (the plates then held)
@@ -185,8 +191,9 @@ def run(
     for k, d in enumerate(keep):
         name = f"torsion@{d:g}"
         if name not in partial and d in kept:
-            r, stp, sst = twist(b, kept[d], d, progress=lambda x, k=k: tick("torsion")(
-                (k + x) / max(1, len(keep))))
+            r, stp, sst = twist(
+                b, kept[d], d, progress=lambda x, k=k: tick("torsion")((k + x) / max(1, len(keep)))
+            )
             save(name, {"records": r, "steps": [asdict(s) for s in stp], "stats": sst})
         if name not in partial:
             fr_ = free["records"][-1]
@@ -204,8 +211,10 @@ def run(
     # --- clamped compression (the rings' rotations with the plates held)
     if "clamped" not in partial:
         recs, steps, _k, why, st = compress(b, False, progress=tick("clamped"))
-        save("clamped", {"records": recs, "steps": [asdict(s) for s in steps], "why": why,
-                         "stats": st})
+        save(
+            "clamped",
+            {"records": recs, "steps": [asdict(s) for s in steps], "why": why, "stats": st},
+        )
     clamped = partial["clamped"]
     recs, why = clamped["records"], clamped["why"]
     account("compression", free["steps"], free["stats"])
@@ -260,8 +269,10 @@ def run(
         "settings": settings.to_dict(),
     }
     data.update({k: v for k, v in summarise(data).items() if k != "reasons"})
-    data["reasons"] = {**summarise(data)["reasons"], **{f"torsion@{k}": v for k, v in
-                                                        tors_reasons.items()}}
+    data["reasons"] = {
+        **summarise(data)["reasons"],
+        **{f"torsion@{k}": v for k, v in tors_reasons.items()},
+    }
     data["seconds"] = time.perf_counter() - t0
     data["cached"] = False
     if done_path is not None:
