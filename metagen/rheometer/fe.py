@@ -22,7 +22,7 @@ import hashlib
 import json
 import math
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -280,7 +280,3 @@ def run(
         if part_path.exists():
             part_path.unlink()
     return data
-
-
-def with_imperfection(settings: Settings, factor: float) -> Settings:
-    return replace(settings, imperfection=settings.imperfection * factor)
