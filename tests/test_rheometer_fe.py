@@ -180,3 +180,24 @@ def test_compression_stops_where_the_walls_meet(monkeypatch, small_body):
     monkeypatch.setattr(type(b.gap), "__call__", lambda self, x: -1.0)
     recs, _steps, _kept, why, _st = compress(b, True)
     assert why["reason"] == "the pore walls touched" and len(recs) == 2
+
+
+def test_the_headline_numbers_recover_a_known_curve():
+    """sigma / Y = 0.1 delta, then a 0.005 plateau past delta_b = 0.005, and a twist
+    0.7 sqrt(delta - delta_b): summarise must return exactly those, and None with a reason
+    for the contact it was not given."""
+    d = np.linspace(0.0, 0.01, 21)
+    s = 0.1 * np.minimum(d, 0.005) + 0.005 * np.maximum(d - 0.005, 0.0)
+    tw = 0.7 * np.sqrt(np.maximum(d - 0.005, 0.0))
+    out = R.summarise(
+        {
+            "compression": {"delta": list(d), "stress_over_Y": list(s), "twist_rad": list(-tw)},
+            "delta_c_contact": None,
+            "torsion": [],
+        }
+    )
+    assert out["Yeff_pre_over_Y"] == pytest.approx(0.1)
+    assert out["Yeff_plateau_over_Y"] == pytest.approx(0.005)
+    assert out["delta_b"] == pytest.approx(0.005)
+    assert out["twist_coefficient"] == pytest.approx(0.7)
+    assert out["reasons"]["delta_c_contact"]

@@ -160,9 +160,9 @@ class Factor:
     def __init__(self, K: sp.spmatrix):
         self.n = K.shape[0]
         self.negative = None
-        if self.n < PARDISO_FROM:
-            return self._superlu(K)
         try:
+            if self.n < PARDISO_FROM:
+                raise ImportError  # small: SuperLU is faster
             import pypardiso  # noqa: F401
         except ImportError:
             self._superlu(K)

@@ -268,9 +268,10 @@ def run(
         "solver": stats,
         "settings": settings.to_dict(),
     }
-    data.update({k: v for k, v in summarise(data).items() if k != "reasons"})
+    headline = summarise(data)
+    data.update({k: v for k, v in headline.items() if k != "reasons"})
     data["reasons"] = {
-        **summarise(data)["reasons"],
+        **headline["reasons"],
         **{f"torsion@{k}": v for k, v in tors_reasons.items()},
     }
     data["seconds"] = time.perf_counter() - t0
