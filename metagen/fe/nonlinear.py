@@ -146,6 +146,7 @@ class State:
     refreshes: int = 0  # tangents factored during the iterations (0: modified Newton only)
     tangent: object = field(default=None, repr=False)  # for the next step's predictor
     factor: object = field(default=None, repr=False)
+    before: State | None = field(default=None, repr=False)  # the path's previous state
 
     def drop_tangent(self) -> None:
         self.tangent = self.factor = None
@@ -232,6 +233,7 @@ class Problem:
     stats: dict = field(
         default_factory=lambda: {"factorizations": 0, "iterations": 0, "modified": 0}
     )
+    trace: list | None = None  # where given, every iteration's (dz, residual, fresh, step)
 
     @property
     def force_floor(self) -> float:
@@ -275,21 +277,7 @@ class Problem:
         T, h = self.T, self.hyper
         q, theta = np.zeros(T.shape[1]), float(theta0)
         if prev is not None:
-            q, theta = prev.q.copy(), (prev.theta if self.free_rotation else theta)
-            if prev.tangent is not None:
-                dg = self.plates.motion(dz, theta) - self.plates.motion(prev.dz, prev.theta)
-                Kd = prev.tangent @ dg
-                rhs = T.T @ Kd
-                if self.free_rotation:
-                    rhs = np.append(rhs, self.plates.motion(prev.dz, prev.theta, 1) @ Kd)
-                d = -prev.factor.solve(rhs)
-                qp = q + d[: T.shape[1]]
-                tp = theta + d[-1] if self.free_rotation else theta
-                try:  # keep the predictor unless it turns an element inside out
-                    h.energy(self.displacement(qp, dz, tp))
-                    q, theta = qp, tp
-                except FESolveError:
-                    pass
+            q, theta = self._predict(prev, dz, float(theta0))
         # modified Newton first: the previous state's factor, refreshed (full Newton) as soon
         # as the residual stops falling fast
         fac = None if prev is None else prev.factor
@@ -361,10 +349,80 @@ class Problem:
                 break
             q, theta = qn, tn
             self.stats["iterations"] += 1
+            if self.trace is not None:
+                self.trace.append((dz, res, not stale, step))
         raise FESolveError(
             f"Newton did not converge at dz = {dz:.6g} mm (residual {res:.2e} after {it} "
             "iterations)"
         )
+
+    def _residual(self, q, dz, theta) -> float:
+        """The residual's norm at (q, theta), inf where an element turns inside out."""
+        u = self.displacement(q, dz, theta)
+        try:
+            f = self.hyper.force(u)
+        except FESolveError:
+            return math.inf
+        r = self.T.T @ f
+        if self.free_rotation:
+            r = np.append(r, self.plates.motion(dz, theta, 1) @ f)
+        return float(np.linalg.norm(r))
+
+    def _controls(self, dz: float, theta: float) -> np.ndarray:
+        """The plates' prescribed controls: dz, and theta where it is not an unknown."""
+        return np.array([dz, 0.0 if self.free_rotation else theta])
+
+    def _predict(self, prev: State, dz: float, theta0: float):
+        """Newton's start at (dz, theta0) from the converged ``prev``: of the predictors
+        available, the one with the smallest residual (a force evaluation each):
+
+        - the tangent's: ``prev``'s tangent's response to the plates' move;
+        - the secant through ``prev.before`` and ``prev``, and the parabola through
+          ``prev.before.before`` as well, in the plates' controls. Past a bifurcation the
+          tangent is soft along the mode and overshoots; blocks turning on thin hinges trace
+          arcs, which a straight predictor stretches and a parabola follows.
+
+        Counts the winners in ``stats['predictor']``."""
+        theta = prev.theta if self.free_rotation else theta0
+        kinds, guesses = [], []
+        if prev.tangent is not None:
+            dg = self.plates.motion(dz, theta) - self.plates.motion(prev.dz, prev.theta)
+            Kd = prev.tangent @ dg
+            rhs = self.T.T @ Kd
+            if self.free_rotation:
+                rhs = np.append(rhs, self.plates.motion(prev.dz, prev.theta, 1) @ Kd)
+            d = -prev.factor.solve(rhs)
+            kinds.append("tangent")
+            guesses.append(
+                (prev.q + d[: self.T.shape[1]], theta + d[-1] if self.free_rotation else theta)
+            )
+        # the path's last states at parameters t along the last step (prev at 0, before at -1)
+        c0, pts, st = self._controls(prev.dz, prev.theta), [], prev
+        e = c0 - (self._controls(prev.before.dz, prev.before.theta) if prev.before else c0)
+        if e @ e > 0.0:
+            while st is not None and len(pts) < 3:
+                t = float((self._controls(st.dz, st.theta) - c0) @ e / (e @ e))
+                if not pts or t < pts[-1][0] - 1e-9:
+                    pts.append((t, st))
+                st = st.before
+            t = float((self._controls(dz, theta0) - c0) @ e / (e @ e))
+            for k, kind in ((2, "secant"), (3, "parabola")):
+                if len(pts) < k:
+                    break
+                ts = [p[0] for p in pts[:k]]
+                w = [math.prod((t - tj) / (ti - tj) for tj in ts if tj != ti) for ti in ts]
+                q = sum(wi * p[1].q for wi, p in zip(w, pts[:k], strict=True))
+                th = sum(wi * p[1].theta for wi, p in zip(w, pts[:k], strict=True))
+                kinds.append(kind)
+                guesses.append((q, th if self.free_rotation else theta))
+        counts = self.stats.setdefault("predictor", {})
+        res = [self._residual(q, dz, th) for q, th in guesses] if len(guesses) > 1 else [0.0]
+        if not guesses or not math.isfinite(min(res)):
+            counts["none"] = counts.get("none", 0) + 1
+            return prev.q.copy(), theta
+        best = int(np.argmin(res))
+        counts[kinds[best]] = counts.get(kinds[best], 0) + 1
+        return guesses[best]
 
     def _factor(self, K, dz, theta, f) -> Factor:
         T = self.T
@@ -444,6 +502,9 @@ def follow(
         steps.append(Step(nxt, True, st.iterations, st.residual, st.negative_eigenvalues, note))
         st.control = nxt
         cur.drop_tangent()  # one tangent alive at a time: it is most of the memory
+        st.before = cur  # for the predictor's extrapolations: the last three states
+        if cur.before is not None:
+            cur.before.before = None
         states.append(st)
         if on_state is not None:
             on_state(nxt, st)

@@ -42,7 +42,7 @@ from .nonlinear import Plates, Problem, Step, follow, free_map
 from .results import LEVELS
 from .solve import ANTI, Conditions, Constrained, Frames, buckling, compression
 
-RHEOMETER_VERSION = 1
+RHEOMETER_VERSION = 2  # 2: the imperfection's sign fixed (was the eigensolver's)
 TORSION_DELTAS = (0.005, 0.03, 0.06, 0.10)
 TORSION_PHIS = (0.025, 0.05, 0.075, 0.1)  # rad, the torsion's recorded angles
 _FLIP = [0, 2, 1, 3, 6, 5, 4, 7, 9, 8]  # a tet's nodes reordered after a reflection
@@ -139,7 +139,11 @@ def wedge(design: Design, settings: Settings) -> Wedge:
     mode = np.zeros_like(nodes)
     mode[: mesh.n_nodes] = P
     mode[low] = P * [-1.0, -1.0, 1.0]  # odd about mid-height: u(M x) = -M u(x)
-    mode /= np.abs(mode).max()
+    # the eigensolver's sign is arbitrary: fix it (the largest component positive; the
+    # first of equal ones, which is the upper half's for either sign), so that a run, its
+    # cache and its twist's sense are reproducible
+    big = int(np.argmax(np.abs(mode)))
+    mode /= mode.flat[big]
     ties = []
     on_mid = set(mesh.groups["zmid"].tolist())
     on_top = set(mesh.groups["top"].tolist())
@@ -381,6 +385,7 @@ def twist(b: Body, start, delta: float, progress=None):
     dz, theta0 = start.dz, start.theta
     start.control = 0.0
     start.drop_tangent()  # its factor may be a torque-free problem's (one unknown more)
+    start.before = None  # and its secant is the compression's
     records = [_record(b, start, delta, 0.0)]
     phis = [p for p in s.phis if p < s.phi_max] + [s.phi_max]
 

@@ -213,8 +213,9 @@ def buckling(
     try:
         # one restart suffices for these well-separated clusters: ncv barely above 2k
         ncv = min(max(2 * k + 6, 12), n - 1)
+        v0 = np.random.default_rng(0).standard_normal(n)  # the same answer every run
         mu, vec = spla.eigsh(
-            A, k=k, M=con.K_ff, Minv=Kinv, which="LA", tol=1e-8, maxiter=2000, ncv=ncv
+            A, k=k, M=con.K_ff, Minv=Kinv, which="LA", tol=1e-8, maxiter=2000, ncv=ncv, v0=v0
         )
     except spla.ArpackNoConvergence as exc:
         raise FESolveError(f"the buckling eigenproblem did not converge: {exc}") from exc
