@@ -101,6 +101,12 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
     folder = tmp_path / "fe"
     on_disk = json.loads((folder / "fe_rheometer.json").read_text())
     assert on_disk["torsion"] == data["torsion"]
+    # the paper's protocol: each torsion starts from the clamped compression's state there
+    start = {k: v[0] for k, v in on_disk["torsion_curves"]["0.001"].items()}
+    cc = on_disk["compression_clamped"]
+    i = cc["delta"].index(0.001)
+    assert start["twist_rad"] == 0.0
+    assert start["force_N"] == pytest.approx(cc["force_N"][i], rel=1e-12)
     rows = (folder / "fe_compression.csv").read_text().splitlines()
     head = rows[0].split(",")
     assert {"delta", "stress_over_Y", "iterations", "residual", "negative_eigenvalues"} <= set(head)
@@ -194,8 +200,23 @@ def test_the_headline_numbers_recover_a_known_curve():
             "compression": {"delta": list(d), "stress_over_Y": list(s), "twist_rad": list(-tw)},
             "delta_c_contact": None,
             "torsion": [],
+            # clamped: the onset at 0.007 marked by the rings' largest rotation (one ring's
+            # rotation unknown, one the other's negative)
+            "compression_clamped": {
+                "delta": list(d),
+                "stress_over_Y": list(
+                    0.1 * np.minimum(d, 0.007) + 0.002 * np.maximum(d - 0.007, 0)
+                ),
+                "ring_rotation_rad": [
+                    [math.nan, 0.3 * r, -0.5 * r] for r in np.sqrt(np.maximum(d - 0.007, 0.0))
+                ],
+            },
         }
     )
+    cl = out["clamped"]
+    assert cl["delta_b"] == pytest.approx(0.007)
+    assert cl["Yeff_pre_over_Y"] == pytest.approx(0.1)
+    assert cl["Yeff_plateau_over_Y"] == pytest.approx(0.002)
     assert out["Yeff_pre_over_Y"] == pytest.approx(0.1)
     assert out["Yeff_plateau_over_Y"] == pytest.approx(0.005)
     assert out["delta_b"] == pytest.approx(0.005)

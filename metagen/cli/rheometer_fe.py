@@ -134,9 +134,20 @@ def run_fe(
                 f"{q('delta_b', '.4f')} (twist fit; linear FE {data['delta_b_linear']:.4f})",
             ),
             ("twist", "phi = " + q("twist_coefficient", ".3f") + " sqrt(delta - delta_b)"),
-            ("delta_c", q("delta_c_contact", ".4f") + " (pore walls meet)"),
-            ("compression", data["compression"]["stopped"]),
+            (
+                "delta_c",
+                q("delta_c_contact", ".4f")
+                + (
+                    f" (pore walls meet, {data['delta_c_from']})"
+                    if data.get("delta_c_from")
+                    else ""
+                ),
+            ),
+            ("compression", "torque-free: " + data["compression"]["stopped"]),
+            ("", "clamped: " + data["compression_clamped"]["stopped"]),
         ]
+        if "compression_clamped" in r:
+            rows.append(("clamped", "warning: " + r["compression_clamped"]))
         for t in data["torsion"]:
             rows.append(
                 (

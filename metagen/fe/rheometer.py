@@ -40,7 +40,7 @@ from .hyper import Hyperelastic
 from .material import RESIN, Material
 from .nonlinear import Plates, Problem, Step, follow, free_map
 from .results import LEVELS
-from .solve import ANTI, Conditions, Constrained, Frames, buckling, compression
+from .solve import ANTI, MIRROR, Conditions, Constrained, Frames, buckling, compression
 
 RHEOMETER_VERSION = 2  # 2: the imperfection's sign fixed (was the eigensolver's)
 TORSION_DELTAS = (0.005, 0.03, 0.06, 0.10)
@@ -95,6 +95,9 @@ class Wedge:
     z_mid: float
     mode: np.ndarray  # the seeded mode (full height, largest displacement 1)
     delta_b_linear: float  # the linear tier's critical strain of that mode
+    # the lowest of the family even about mid-height (rings turning most at mid-height, the
+    # ends held: the paper's clamped pattern), which the C2 wedge cannot hold
+    delta_b_even: float
     upper_nodes: int
     mesh_seconds: float
     cuts: dict  # key -> angle
@@ -118,22 +121,24 @@ def _mirror(mesh: FEMesh):
 
 
 def _odd_mode(design: Design, mesh: FEMesh, mat: Material):
-    """The lowest mode of the twist family odd about mid-height on the upper half, and its
-    critical strain (the linear tier's analysis, restricted to the family the wedge holds)."""
+    """The lowest mode of the twist family odd about mid-height on the upper half, its
+    critical strain (the linear tier's analysis, restricted to the family the wedge holds),
+    and the even family's critical strain (the family it cannot hold)."""
     asm = Assembler(mesh.nodes, mesh.tets)
     frames = Frames(mesh, asm.stiffness(mat))
     dz = design.h0 / 2.0
     u = Constrained(frames, compression(dz)).solve()
     KG = frames.rotate(asm.geometric(u, mat))
     lam, modes = buckling(Constrained(frames, Conditions(ANTI, ANTI, ANTI)), KG, 1)
-    return modes[:, 0], float(lam[0])
+    even, _ = buckling(Constrained(frames, Conditions(ANTI, ANTI, MIRROR)), KG, 1)
+    return modes[:, 0], float(lam[0]), float(even[0])
 
 
 def wedge(design: Design, settings: Settings) -> Wedge:
     """Mesh the design's wedge at the settings' level and seed its imperfection."""
     t0 = time.perf_counter()
     mesh = mesh_design(design, REDUCED, MeshSize().scaled(LEVELS[settings.level]))
-    phi, dlin = _odd_mode(design, mesh, settings.material)
+    phi, dlin, deven = _odd_mode(design, mesh, settings.material)
     nodes, tets, low = _mirror(mesh)
     P = phi.reshape(-1, 3)
     mode = np.zeros_like(nodes)
@@ -171,6 +176,7 @@ def wedge(design: Design, settings: Settings) -> Wedge:
         z_mid=mesh.z_mid,
         mode=mode,
         delta_b_linear=dlin,
+        delta_b_even=deven,
         upper_nodes=mesh.n_nodes,
         mesh_seconds=time.perf_counter() - t0,
         cuts=cuts,

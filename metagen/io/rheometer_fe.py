@@ -93,7 +93,11 @@ def charts(data: dict) -> dict[str, bytes]:
         if data.get("delta_c_contact"):
             a.axvline(data["delta_c_contact"], color="r", lw=0.8, label="FE delta_c")
         a.legend(fontsize=8)
-    fig.suptitle(f"compression ({data['mesh']['level']} mesh); {c['stopped']}", fontsize=9)
+    fig.suptitle(
+        f"compression ({data['mesh']['level']} mesh); torque-free: {c['stopped']}; "
+        f"clamped: {cc['stopped']}",
+        fontsize=9,
+    )
     fig.tight_layout()
     out["fe_compression"] = _png(fig)
     plt.close(fig)
@@ -120,7 +124,7 @@ def charts(data: dict) -> dict[str, bytes]:
         a.set_xlabel("pre-compression delta")
         a.set_ylabel(yl)
         a.legend(fontsize=8)
-    fig.suptitle("torsion at a fixed gap", fontsize=9)
+    fig.suptitle("torsion at a fixed gap, from the clamped pre-compression", fontsize=9)
     fig.tight_layout()
     out["fe_torsion"] = _png(fig)
     plt.close(fig)

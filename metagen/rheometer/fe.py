@@ -5,10 +5,11 @@ Experiments (:mod:`metagen.fe.rheometer` does the mechanics):
 
 - ``compression``: plates free to rotate (torque-free), to delta_max or the walls' first
   contact: sigma / Y, the top's twist, the rings' rotations against delta;
-- ``torsion``: from the torque-free state at each pre-compression, the plates held and the
-  top turned on by phi_max at a fixed gap: F + F_n and F_s against phi, and G_n, G_s by the
-  paper's definitions;
-- ``compression_clamped``: the plates held from turning, the same way (the rings' rotations).
+- ``compression_clamped``: the plates held from turning, the same way (the rings' rotations);
+- ``torsion``: from the clamped state at each pre-compression (the paper's protocol: "we use
+  the clamped boundary condition and perform two series of torsion experiments"), the top
+  turned on by phi_max at a fixed gap: F + F_n and F_s against phi, and G_n, G_s by the
+  paper's definitions.
 
 The result is a plain dict with the stable keys of issue 16 (``compression``,
 ``Yeff_pre_over_Y``, ``Yeff_plateau_over_Y``, ``delta_b``, ``delta_c_contact``,
@@ -32,6 +33,7 @@ from ..fe.rheometer import RHEOMETER_VERSION, Settings, body, compress, moduli, 
 
 PLATEAU_FROM = 1.3  # the plateau's slope is taken from delta = 1.3 delta_b ...
 PLATEAU_TO = 0.9  # ... to 0.9 of delta_c (or to the last strain reached)
+EVEN_MARGIN = 0.02  # the even family lower than the odd by more than this is reported
 
 
 def cache_key(design: Design, settings: Settings) -> str:
@@ -69,17 +71,30 @@ def twist_fit(delta: np.ndarray, phi: np.ndarray):
     return float(math.sqrt(slope)), float(-icept / slope)
 
 
-def summarise(data: dict) -> dict:
-    """The headline numbers from the curves, each None with a reason where not reached."""
+def _contact(experiment: dict):
+    """First contact of a compression: the gap's zero interpolated between its last two
+    states, or None with the reason."""
+    rec = experiment["records"]
+    g = [r["gap_mm"] for r in rec]
+    if g[-1] <= 0.0 and len(g) >= 2:
+        d1, d0 = rec[-1]["delta"], rec[-2]["delta"]
+        return float(d0 + (d1 - d0) * g[-2] / (g[-2] - g[-1])), None
+    return None, (
+        f"the facing pore walls did not touch by delta = {rec[-1]['delta']:.4f} "
+        f"(smallest gap {rec[-1]['gap_mm']:.4f} mm of {experiment['why']['initial_gap_mm']:.4f})"
+    )
+
+
+def _curve(d: np.ndarray, s: np.ndarray, tw: np.ndarray, dc: float | None, what: str):
+    """One compression's numbers: (Y_eff before buckling, plateau slope, A, delta_b,
+    reasons), each None with its reason where the curve does not have it. ``tw`` is the
+    rotation whose growth marks the onset (``what`` names it)."""
     reasons = {}
-    c = data["compression"]
-    d, s = np.array(c["delta"]), np.array(c["stress_over_Y"])
-    tw = np.array(c["twist_rad"])
     fit = twist_fit(d, tw)
     A, db = (None, None) if fit is None else fit
     if fit is None:
         reasons["delta_b"] = reasons["twist_coefficient"] = (
-            "the top did not twist before the compression stopped: no buckling in the twist mode"
+            f"{what} did not grow before the compression stopped: no buckling in the twist mode"
         )
     # before buckling: sigma = Y_eff delta through the origin, over the states up to half the
     # onset (one state suffices)
@@ -87,7 +102,6 @@ def summarise(data: dict) -> dict:
     Ypre = float(np.sum(s[pre] * d[pre]) / np.sum(d[pre] ** 2)) if pre.any() else None
     if Ypre is None:
         reasons["Yeff_pre_over_Y"] = "no state before half the onset"
-    dc = data["delta_c_contact"]
     plateau = None
     if db is not None:
         end = PLATEAU_TO * dc if dc is not None else d.max()
@@ -100,8 +114,47 @@ def summarise(data: dict) -> dict:
             )
     else:
         reasons["Yeff_plateau_over_Y"] = "no buckling, so no plateau"
+    return Ypre, plateau, A, db, reasons
+
+
+def summarise(data: dict) -> dict:
+    """The headline numbers from the curves, each None with a reason where not reached: the
+    torque-free compression's (the top's twist marks its onset) at the top level, the clamped
+    one's (the rings' largest rotation marks it) under ``clamped``."""
+    c = data["compression"]
+    dc = data["delta_c_contact"]
+    Ypre, plateau, A, db, reasons = _curve(
+        np.array(c["delta"]),
+        np.array(c["stress_over_Y"]),
+        np.array(c["twist_rad"]),
+        c.get("delta_c_contact", dc),
+        "the top's twist",
+    )
     if dc is None:
         reasons["delta_c_contact"] = data.get("contact_reason") or "no contact before delta_max"
+    clamped = None
+    cc = data.get("compression_clamped")
+    if cc is not None:
+        rings = np.array(
+            [
+                np.nanmax(np.abs(r)) if np.isfinite(r).any() else 0.0
+                for r in (np.asarray(x, float) for x in cc["ring_rotation_rad"])
+            ]
+        )
+        cY, cP, _cA, cdb, creasons = _curve(
+            np.array(cc["delta"]),
+            np.array(cc["stress_over_Y"]),
+            rings,
+            cc.get("delta_c_contact"),
+            "the rings' rotation",
+        )
+        creasons.pop("twist_coefficient", None)
+        clamped = {
+            "Yeff_pre_over_Y": cY,
+            "Yeff_plateau_over_Y": cP,
+            "delta_b": cdb,
+            "reasons": creasons,
+        }
     gn = [t for t in data["torsion"] if t.get("G_n_over_Y") is not None]
     ratio = None
     if gn:
@@ -112,6 +165,7 @@ def summarise(data: dict) -> dict:
         "delta_b": db,
         "twist_coefficient": A,
         "largest_abs_G_n_over_G_s": ratio,
+        "clamped": clamped,
         "reasons": reasons,
     }
 
@@ -146,7 +200,7 @@ def run(
             part_path.parent.mkdir(parents=True, exist_ok=True)
             write_all({part_path: json.dumps(partial).encode()})
 
-    weights = {"mesh": 0.05, "free": 0.4, "torsion": 0.25, "clamped": 0.3}
+    weights = {"mesh": 0.05, "clamped": 0.25, "torsion": 0.2, "free": 0.5}
     done = {"mesh": 0.0, "free": 0.0, "clamped": 0.0, "torsion": 0.0}
 
     def tick(stage):
@@ -169,24 +223,28 @@ def run(
             if not s["converged"] or s["note"]:
                 stats["failures"].append({"experiment": name, **s})
 
-    # --- torque-free compression (the twist), keeping the torsions' starting states
+    # the paper's protocol: the torsions start from the *clamped* pre-compression, so that
+    # compression runs first (keeping the torsions' starting states), then the torsions at a
+    # fixed gap, then the torque-free compression (the twist; the longest: its soft mode
+    # makes every step past the onset a hard one)
     keep = sorted(settings.torsion_deltas)
     torsion_names = [f"torsion@{d:g}" for d in keep]
     kept = {}
-    if "free" not in partial or not all(n in partial for n in torsion_names):
+    if "clamped" not in partial or not all(n in partial for n in torsion_names):
         recs, steps, kept, why, st = compress(
             b,
-            True,
+            False,
             keep=keep,
-            progress=tick("free"),
-            checkpoint=lambda r: save("free_so_far", r),
+            progress=tick("clamped"),
+            checkpoint=lambda r: save("clamped_so_far", r),
         )
         save(
-            "free", {"records": recs, "steps": [asdict(s) for s in steps], "why": why, "stats": st}
+            "clamped",
+            {"records": recs, "steps": [asdict(s) for s in steps], "why": why, "stats": st},
         )
-    free = partial["free"]
-    tick("free")(1.0)
-    # --- torsions at a fixed gap from the torque-free states (the plates then held)
+    clamped = partial["clamped"]
+    tick("clamped")(1.0)
+    # --- torsions at a fixed gap from the clamped states
     torsion, tors_curves, tors_reasons = [], {}, {}
     for k, d in enumerate(keep):
         name = f"torsion@{d:g}"
@@ -196,10 +254,10 @@ def run(
             )
             save(name, {"records": r, "steps": [asdict(s) for s in stp], "stats": sst})
         if name not in partial:
-            fr_ = free["records"][-1]
+            cr = clamped["records"][-1]
             tors_reasons[f"{d:g}"] = (
-                f"the compression stopped at delta = {fr_['delta']:.4f} "
-                f"({free['why']['reason']}) before this pre-compression"
+                f"the clamped compression stopped at delta = {cr['delta']:.4f} "
+                f"({clamped['why']['reason']}) before this pre-compression"
             )
             continue
         tr = partial[name]
@@ -208,29 +266,25 @@ def run(
         account(name, tr["steps"], tr["stats"])
     kept.clear()
     tick("torsion")(1.0)
-    # --- clamped compression (the rings' rotations with the plates held)
-    if "clamped" not in partial:
-        recs, steps, _k, why, st = compress(b, False, progress=tick("clamped"))
-        save(
-            "clamped",
-            {"records": recs, "steps": [asdict(s) for s in steps], "why": why, "stats": st},
+    # --- torque-free compression (the top free to turn: the twist)
+    if "free" not in partial:
+        recs, steps, _k, why, st = compress(
+            b, True, progress=tick("free"), checkpoint=lambda r: save("free_so_far", r)
         )
-    clamped = partial["clamped"]
-    recs, why = clamped["records"], clamped["why"]
+        save(
+            "free", {"records": recs, "steps": [asdict(s) for s in steps], "why": why, "stats": st}
+        )
+    free = partial["free"]
     account("compression", free["steps"], free["stats"])
     account("compression_clamped", clamped["steps"], clamped["stats"])
     fr = free["records"]
-    # first contact: the gap's zero, interpolated between the last two states
-    dc, contact_reason = None, None
-    g = [r["gap_mm"] for r in fr]
-    if g[-1] <= 0.0 and len(g) >= 2:
-        d1, d0 = fr[-1]["delta"], fr[-2]["delta"]
-        dc = float(d0 + (d1 - d0) * g[-2] / (g[-2] - g[-1]))
-    if dc is None:
-        contact_reason = (
-            f"the facing pore walls did not touch by delta = {fr[-1]['delta']:.4f} "
-            f"(smallest gap {fr[-1]['gap_mm']:.4f} mm of {free['why']['initial_gap_mm']:.4f})"
-        )
+    dc_free, free_reason = _contact(free)
+    dc_clamped, clamped_reason = _contact(clamped)
+    # the part's first self-contact: the earlier of the two compressions' (the paper saw it
+    # at one strain in both)
+    met = [(v, k) for v, k in ((dc_free, "torque-free"), (dc_clamped, "clamped")) if v is not None]
+    dc, dc_from = min(met) if met else (None, None)
+    contact_reason = None if met else f"torque-free: {free_reason}; clamped: {clamped_reason}"
     comp = _columns(fr)
     data = {
         "design": design.to_dict(),
@@ -246,13 +300,22 @@ def run(
             "residual": comp["residual"],
             "negative_eigenvalues": comp["negative_eigenvalues"],
             "stopped": free["why"]["reason"],
+            "delta_c_contact": dc_free,
+            "contact_reason": free_reason,
         },
-        "compression_clamped": {**_columns(recs), "stopped": why["reason"]},
+        "compression_clamped": {
+            **_columns(clamped["records"]),
+            "stopped": clamped["why"]["reason"],
+            "delta_c_contact": dc_clamped,
+            "contact_reason": clamped_reason,
+        },
         "torsion": torsion,
         "torsion_curves": tors_curves,
         "delta_c_contact": dc,
+        "delta_c_from": dc_from,
         "contact_reason": contact_reason,
         "delta_b_linear": b.wedge.delta_b_linear,
+        "delta_b_linear_even": b.wedge.delta_b_even,
         "imperfection": {
             "mode": "the linear tier's lowest twist mode odd about mid-height",
             "fraction_of_thinnest_hinge": settings.imperfection,
@@ -269,7 +332,18 @@ def run(
         "settings": settings.to_dict(),
     }
     headline = summarise(data)
-    data.update({k: v for k, v in headline.items() if k != "reasons"})
+    data.update({k: v for k, v in headline.items() if k not in ("reasons", "clamped")})
+    if headline["clamped"] is not None:
+        data["compression_clamped"]["summary"] = headline["clamped"]
+    even, odd = b.wedge.delta_b_even, b.wedge.delta_b_linear
+    if even < (1.0 - EVEN_MARGIN) * odd:
+        # the domain's limit, said where it matters: the clamped curve past that strain
+        headline["reasons"]["compression_clamped"] = (
+            f"the linear tier's even twist family (rings turning most at mid-height, the "
+            f"paper's clamped pattern) buckles at delta = {even:.4g}, below the odd family's "
+            f"{odd:.4g} that this domain holds: past {even:.4g} the clamped curve (and the "
+            "torsions started from it) is not this part's"
+        )
     data["reasons"] = {
         **headline["reasons"],
         **{f"torsion@{k}": v for k, v in tors_reasons.items()},
