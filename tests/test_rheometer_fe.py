@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
@@ -66,6 +66,8 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
         "0.002",
         "--delta",
         "0.001",
+        "--phi-max",
+        "0.01",
         "--out",
         str(tmp_path),
         "--name",
@@ -106,6 +108,9 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
     cc = on_disk["compression_clamped"]
     i = cc["delta"].index(0.001)
     assert start["twist_rad"] == 0.0
+    assert on_disk["torsion_curves"]["0.001"]["phi_rad"] == pytest.approx(
+        [0.0, 0.0025, 0.005, 0.0075, 0.01]
+    )
     assert start["force_N"] == pytest.approx(cc["force_N"][i], rel=1e-12)
     rows = (folder / "fe_compression.csv").read_text().splitlines()
     head = rows[0].split(",")
@@ -138,12 +143,12 @@ def test_an_interrupted_run_resumes_from_its_last_finished_experiment(tmp_path, 
     with pytest.raises(KeyboardInterrupt):
         R.run(SMALL, SHORT, cache=tmp_path)
     assert calls["compress"] == 1 and list(tmp_path.glob("*.partial.json"))
-    # the free compression and its torsion starts must be recomputed (states are not
+    # the clamped compression and its torsion starts must be recomputed (states are not
     # stored), the finished torsion would not be: here none finished, so both run
     monkeypatch.setattr(R, "twist", real_twist)
     data = R.run(SMALL, SHORT, cache=tmp_path)
     assert not list(tmp_path.glob("*.partial.json")) and data["cached"] is False
-    assert calls["compress"] == 3  # free again (the torsion needs its state), then clamped
+    assert calls["compress"] == 3  # clamped again (the torsion needs its state), then free
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -152,13 +157,19 @@ def test_an_interrupted_run_resumes_from_its_last_finished_experiment(tmp_path, 
         st.floats(allow_nan=True, allow_infinity=True).filter(lambda x: not (0.0 <= x <= 0.5)),
         st.just(0.1),
     ),
-    delta_max=st.floats(allow_nan=True, allow_infinity=True).filter(
-        lambda x: not (0.001 <= x <= 0.4)
+    delta_max=st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True).filter(lambda x: not (0.001 <= x <= 0.4)),
+        st.just(0.2),
+    ),
+    phi_max=st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True).filter(lambda x: not (0.001 <= x <= 0.5)),
+        st.just(0.1),
     ),
 )
 def test_bad_fe_settings_are_refused_by_name_before_any_work(
-    tmp_path_factory, imperfection, delta_max
+    tmp_path_factory, imperfection, delta_max, phi_max
 ):
+    assume(imperfection != 0.1 or delta_max != 0.2 or phi_max != 0.1)  # at least one bad
     out = tmp_path_factory.mktemp("o")
     res = runner.invoke(
         app,
@@ -170,13 +181,15 @@ def test_bad_fe_settings_are_refused_by_name_before_any_work(
             repr(imperfection),
             "--delta-max",
             repr(delta_max),
+            "--phi-max",
+            repr(phi_max),
             "--out",
             str(out),
         ],
     )
     assert res.exit_code == 2, res.output
     assert "Traceback" not in res.output
-    assert "--imperfection" in res.output or "--delta-max" in res.output
+    assert any(f in res.output for f in ("--imperfection", "--delta-max", "--phi-max"))
     assert not any(out.iterdir())
 
 

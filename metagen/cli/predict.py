@@ -182,6 +182,13 @@ def test_harness(
             metavar="STRAIN",
         ),
     ] = 0.2,
+    phi_max: Annotated[
+        float,
+        typer.Option(
+            help="With --tier fe: each torsion's amplitude (rad), recorded at its quarters.",
+            metavar="RAD",
+        ),
+    ] = 0.1,
     json_out: C.Json = False,
     *,
     opts: dict,
@@ -193,7 +200,7 @@ def test_harness(
     if tier == Tier.fe:
         from .rheometer_fe import run_fe
 
-        return run_fe(opts, name, out, mesh.value, imperfection, delta_max, json_out)
+        return run_fe(opts, name, out, mesh.value, imperfection, delta_max, json_out, phi_max)
     with C.guard("running the virtual experiments", opts):
         from ..rheometer import spring
 

@@ -9,7 +9,9 @@ from pathlib import Path
 from . import common as C
 
 
-def _fe_settings(level: str, imperfection: float, delta: str | None, delta_max: float = 0.2):
+def _fe_settings(
+    level: str, imperfection: float, delta: str | None, delta_max: float = 0.2, phi_max=0.1
+):
     import math
 
     from ..errors import ParameterError
@@ -19,6 +21,8 @@ def _fe_settings(level: str, imperfection: float, delta: str | None, delta_max: 
         raise ParameterError("--imperfection", imperfection, "0 .. 0.5 (of the thinnest hinge)")
     if not (math.isfinite(delta_max) and 0.001 <= delta_max <= 0.4):
         raise ParameterError("--delta-max", delta_max, "0.001 .. 0.4 (compression strain)")
+    if not (math.isfinite(phi_max) and 0.001 <= phi_max <= 0.5):
+        raise ParameterError("--phi-max", phi_max, "0.001 .. 0.5 (rad, the torsion's amplitude)")
     extra = C.parse_deltas(delta)
     deltas = set(TORSION_DELTAS)
     if extra is not None:
@@ -37,6 +41,9 @@ def _fe_settings(level: str, imperfection: float, delta: str | None, delta_max: 
         imperfection=imperfection,
         delta_max=delta_max,
         torsion_deltas=tuple(sorted(d for d in deltas if d < delta_max)),
+        phi_max=phi_max,
+        # the recorded angles: quarters of the amplitude (the paper's fits are over phi < 0.2)
+        phis=tuple(round(phi_max * k / 4, 12) for k in (1, 2, 3, 4)),
     )
 
 
@@ -69,6 +76,7 @@ def run_fe(
     imperfection: float,
     delta_max: float,
     json_out: bool,
+    phi_max: float = 0.1,
 ):
     with C.guard("running the nonlinear FE rheometer", opts):
         from ..calibration import cache_dir
@@ -78,7 +86,7 @@ def run_fe(
         resolved = C.resolve(opts, strict_model=False)
         name = name or resolved.meta.get("name", "part")
         C.check_name(name)
-        settings = _fe_settings(level, imperfection, opts["delta"], delta_max)
+        settings = _fe_settings(level, imperfection, opts["delta"], delta_max, phi_max)
         with C.progress_bar("nonlinear FE") as update:
             data = R.run(
                 resolved.design,

@@ -70,6 +70,10 @@ class Settings:
             raise FEError(f"imperfection {self.imperfection!r}: expected 0 .. 0.5 of the hinge")
         if not (0.0 < self.delta_max < 0.5):
             raise FEError(f"delta_max {self.delta_max!r}: expected 0 .. 0.5")
+        if not (0.0 < self.phi_max <= 0.5) or not all(0.0 < p <= self.phi_max for p in self.phis):
+            raise FEError(
+                f"phi_max {self.phi_max!r}, phis {self.phis!r}: expected 0 < phis <= phi_max <= 0.5"
+            )
         for d in self.torsion_deltas:
             if not (0.0 <= d <= self.delta_max):
                 raise FEError(f"torsion pre-compression {d!r}: expected 0 .. delta_max")
