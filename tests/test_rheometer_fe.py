@@ -74,9 +74,22 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
         "fe",
         "--json",
     ]
+    # a subset first: the clamped compression and its torsion, no torque-free compression
+    res = runner.invoke(app, [*args, "--experiments", "torsion,clamped"])
+    assert res.exit_code == 0, res.output
+    sub = json.loads(res.output)
+    assert sub["experiments"] == ["clamped", "torsion"]
+    assert sub["compression"]["delta"] == [] and "not asked for" in sub["compression"]["stopped"]
+    assert sub["compression_clamped"]["delta"] == [0.0, 0.001, 0.002]
+    assert (tmp_path / "fe" / "fe_compression.csv").read_text().splitlines()[1].count("not run")
+    # then everything: the finished experiments are read back, only the rest is computed
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
     data = json.loads(res.output)
+    assert data["torsion"] == sub["torsion"]
+    assert (
+        data["compression_clamped"]["stress_over_Y"] == sub["compression_clamped"]["stress_over_Y"]
+    )
     for key in (
         "compression",
         "Yeff_pre_over_Y",
@@ -191,6 +204,13 @@ def test_bad_fe_settings_are_refused_by_name_before_any_work(
     assert "Traceback" not in res.output
     assert any(f in res.output for f in ("--imperfection", "--delta-max", "--phi-max"))
     assert not any(out.iterdir())
+
+
+@pytest.mark.parametrize("bad", ["twist", "", "clamped,,bogus"])
+def test_an_unknown_experiment_is_refused_by_name(tmp_path, bad):
+    res = runner.invoke(app, ["test", "--tier", "fe", "--experiments", bad, "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "--experiments" in res.output and "Traceback" not in res.output
+    assert not any(tmp_path.iterdir())
 
 
 def test_compression_stops_where_the_walls_meet(monkeypatch, small_body):

@@ -189,6 +189,14 @@ def test_harness(
             metavar="RAD",
         ),
     ] = 0.1,
+    experiments: Annotated[
+        str | None,
+        typer.Option(
+            help="With --tier fe: which to run, a comma list of clamped (compression, plates "
+            "held), torsion (from it) and free (compression, top free to turn); all by default.",
+            metavar="LIST",
+        ),
+    ] = None,
     json_out: C.Json = False,
     *,
     opts: dict,
@@ -200,7 +208,9 @@ def test_harness(
     if tier == Tier.fe:
         from .rheometer_fe import run_fe
 
-        return run_fe(opts, name, out, mesh.value, imperfection, delta_max, json_out, phi_max)
+        return run_fe(
+            opts, name, out, mesh.value, imperfection, delta_max, json_out, phi_max, experiments
+        )
     with C.guard("running the virtual experiments", opts):
         from ..rheometer import spring
 

@@ -47,6 +47,22 @@ def _fe_settings(
     )
 
 
+def _experiments(text: str | None) -> tuple[str, ...]:
+    """--experiments: a comma list of clamped, torsion, free (all where not given)."""
+    from ..errors import ParameterError
+    from ..rheometer.fe import EXPERIMENTS
+
+    if text is None:
+        return EXPERIMENTS
+    got = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in got if t not in EXPERIMENTS]
+    if bad or not got:
+        raise ParameterError(
+            "--experiments", text, "a comma list of " + ", ".join(EXPERIMENTS) + " (all by default)"
+        )
+    return tuple(e for e in EXPERIMENTS if e in got)
+
+
 def _spring(resolved, deltas):
     """The spring model's curves for the overlay, or None with the reason."""
     if resolved.params is None:
@@ -77,6 +93,7 @@ def run_fe(
     delta_max: float,
     json_out: bool,
     phi_max: float = 0.1,
+    experiments: str | None = None,
 ):
     with C.guard("running the nonlinear FE rheometer", opts):
         from ..calibration import cache_dir
@@ -87,12 +104,14 @@ def run_fe(
         name = name or resolved.meta.get("name", "part")
         C.check_name(name)
         settings = _fe_settings(level, imperfection, opts["delta"], delta_max, phi_max)
+        chosen = _experiments(experiments)
         with C.progress_bar("nonlinear FE") as update:
             data = R.run(
                 resolved.design,
                 settings,
                 cache=cache_dir() / "rheometer",
                 progress=lambda f, stage: update(f),
+                experiments=chosen,
             )
         from ..fe.rheometer import TORSION_DELTAS
 
@@ -154,6 +173,22 @@ def run_fe(
             ("compression", "torque-free: " + data["compression"]["stopped"]),
             ("", "clamped: " + data["compression_clamped"]["stopped"]),
         ]
+        cs = data["compression_clamped"].get("summary")
+        if cs is not None:
+
+            def qc(key, spec):
+                v = cs.get(key)
+                return C.fmt(v, spec) if v is not None else "none: " + cs["reasons"].get(key, "")
+
+            rows.append(
+                (
+                    "clamped",
+                    f"Y_eff/Y {qc('Yeff_pre_over_Y', '.4f')} before buckling, "
+                    f"{qc('Yeff_plateau_over_Y', '.5f')} on the plateau; delta_b "
+                    f"{qc('delta_b', '.4f')} (the rings' rotation; linear FE even family "
+                    f"{data['delta_b_linear_even']:.4f})",
+                )
+            )
         if "compression_clamped" in r:
             rows.append(("clamped", "warning: " + r["compression_clamped"]))
         for t in data["torsion"]:

@@ -411,14 +411,14 @@ def twist(b: Body, start, delta: float, progress=None):
     return records, steps, pr.stats
 
 
-def moduli(b: Body, records: list[dict], delta: float) -> dict:
+def moduli(design: Design, settings: Settings, records: list[dict], delta: float) -> dict:
     """G_n and G_s by the paper's definitions at the gap h = h0 (1 - delta):
     F_n = G_n J (phi / h)^2, F_s = tau / R = G_s J phi / (R h), from least-squares fits
     F_n = a phi + b phi^2 and tau = c phi + e phi^2 over the recorded angles (a: the linear
     coupling a chiral, buckled state has; G_n from b, G_s from c)."""
-    d = b.design
+    d = design
     J, h = d.polar_moment, d.h0 * (1.0 - delta)
-    Y = b.settings.material.youngs
+    Y = settings.material.youngs
     phi = np.array([r["phi_rad"] for r in records])
     Fn = np.array([r["force_N"] for r in records]) - records[0]["force_N"]
     tau = np.array([r["torque_N_mm"] for r in records])

@@ -62,6 +62,14 @@ def tables(data: dict) -> dict[str, list[dict]]:
         m = next(t for t in data["torsion"] if f"{t['delta']:g}" == key)
         tors += _rows(curve, {"G_n_over_Y": m["G_n_over_Y"], "G_s_over_Y": m["G_s_over_Y"]})
         tors += _events(data, f"torsion@{key}")
+    # an experiment not run still gets its file, saying so (never an old file left beside)
+    if not comp:
+        comp = [{"event": data["compression"]["stopped"]}]
+    if not clamped:
+        clamped = [{"event": data["compression_clamped"]["stopped"]}]
+    if not tors:
+        why = "; ".join(f"{k}: {v}" for k, v in data["reasons"].items() if k.startswith("torsion@"))
+        tors = [{"event": "no torsion run" + (f" ({why})" if why else "")}]
     return {"fe_compression": comp, "fe_compression_clamped": clamped, "fe_torsion": tors}
 
 

@@ -45,8 +45,22 @@ def cache_key(design: Design, settings: Settings) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:32]
 
 
+_RECORD_KEYS = (
+    "delta",
+    "phi_rad",
+    "force_N",
+    "stress_over_Y",
+    "torque_N_mm",
+    "twist_rad",
+    "gap_mm",
+    "iterations",
+    "residual",
+    "negative_eigenvalues",
+)
+
+
 def _columns(records: list[dict]) -> dict:
-    keys = [k for k in records[0] if k != "ring_rotation_rad"]
+    keys = [k for k in records[0] if k != "ring_rotation_rad"] if records else _RECORD_KEYS
     out = {k: [r[k] for r in records] for k in keys}
     out["ring_rotation_rad"] = [r["ring_rotation_rad"] for r in records]
     return out
@@ -71,9 +85,17 @@ def twist_fit(delta: np.ndarray, phi: np.ndarray):
     return float(math.sqrt(slope)), float(-icept / slope)
 
 
+def _not_run() -> dict:
+    """An experiment that was not asked for: no records, and that as its reason."""
+    why = "not run: not asked for (--experiments)"
+    return {"records": [], "steps": [], "why": {"reason": why}, "stats": {}, "not_run": why}
+
+
 def _contact(experiment: dict):
     """First contact of a compression: the gap's zero interpolated between its last two
     states, or None with the reason."""
+    if experiment.get("not_run"):
+        return None, experiment["not_run"]
     rec = experiment["records"]
     g = [r["gap_mm"] for r in rec]
     if g[-1] <= 0.0 and len(g) >= 2:
@@ -89,6 +111,17 @@ def _curve(d: np.ndarray, s: np.ndarray, tw: np.ndarray, dc: float | None, what:
     """One compression's numbers: (Y_eff before buckling, plateau slope, A, delta_b,
     reasons), each None with its reason where the curve does not have it. ``tw`` is the
     rotation whose growth marks the onset (``what`` names it)."""
+    if len(d) == 0:
+        why = "the compression was not run (--experiments)"
+        return (
+            None,
+            None,
+            None,
+            None,
+            dict.fromkeys(
+                ("delta_b", "twist_coefficient", "Yeff_pre_over_Y", "Yeff_plateau_over_Y"), why
+            ),
+        )
     reasons = {}
     fit = twist_fit(d, tw)
     A, db = (None, None) if fit is None else fit
@@ -170,15 +203,22 @@ def summarise(data: dict) -> dict:
     }
 
 
+EXPERIMENTS = ("clamped", "torsion", "free")
+
+
 def run(
     design: Design,
     settings: Settings,
     *,
     cache: Path | None = None,
     progress=None,
+    experiments=EXPERIMENTS,
 ) -> dict:
-    """Every experiment; with ``cache`` a finished run is read back (``cached`` True) and an
-    unfinished one resumes from its last finished experiment."""
+    """The ``experiments`` (all by default: ``clamped`` compression, the ``torsion`` s from
+    it, the torque-free compression ``free``); with ``cache`` a finished run is read back
+    (``cached`` True) and an unfinished one resumes from its last finished experiment. A
+    subset is kept in the partial record, so that a later run of the rest resumes from it;
+    what was not asked for is reported so, with empty curves."""
     from ..io.atomic import write_all
 
     t0 = time.perf_counter()
@@ -211,7 +251,32 @@ def run(
 
         return f
 
-    b = body(design, settings)
+    experiments = set(experiments)
+    unknown = experiments - set(EXPERIMENTS)
+    if unknown:
+        raise ValueError(f"unknown experiments {sorted(unknown)}: expected some of {EXPERIMENTS}")
+    keep = sorted(settings.torsion_deltas) if "torsion" in experiments else []
+    torsion_names = [f"torsion@{d:g}" for d in keep]
+    needs = {
+        "clamped": bool(experiments & {"clamped", "torsion"})
+        and ("clamped" not in partial or not all(n in partial for n in torsion_names)),
+        "free": "free" in experiments and "free" not in partial,
+    }
+    b = None
+    if any(needs.values()) or "meta" not in partial:
+        b = body(design, settings)
+        save(
+            "meta",
+            {
+                "delta_b_linear": b.wedge.delta_b_linear,
+                "delta_b_even": b.wedge.delta_b_even,
+                "amplitude_mm": b.amplitude_mm,
+                "elements": int(len(b.wedge.tets)),
+                "dofs": int(3 * len(b.X)),
+                "unknowns": int(b.T.shape[1]),
+            },
+        )
+    meta = partial["meta"]
     tick("mesh")(1.0)
     stats = {"steps": 0, "newton_iterations": 0, "factorizations": 0, "failures": []}
 
@@ -227,10 +292,8 @@ def run(
     # compression runs first (keeping the torsions' starting states), then the torsions at a
     # fixed gap, then the torque-free compression (the twist; the longest: its soft mode
     # makes every step past the onset a hard one)
-    keep = sorted(settings.torsion_deltas)
-    torsion_names = [f"torsion@{d:g}" for d in keep]
     kept = {}
-    if "clamped" not in partial or not all(n in partial for n in torsion_names):
+    if needs["clamped"]:
         recs, steps, kept, why, st = compress(
             b,
             False,
@@ -242,7 +305,7 @@ def run(
             "clamped",
             {"records": recs, "steps": [asdict(s) for s in steps], "why": why, "stats": st},
         )
-    clamped = partial["clamped"]
+    clamped = partial.get("clamped") or _not_run()
     tick("clamped")(1.0)
     # --- torsions at a fixed gap from the clamped states
     torsion, tors_curves, tors_reasons = [], {}, {}
@@ -261,20 +324,23 @@ def run(
             )
             continue
         tr = partial[name]
-        torsion.append(moduli(b, tr["records"], d))
+        torsion.append(moduli(design, settings, tr["records"], d))
         tors_curves[f"{d:g}"] = _columns(tr["records"])
         account(name, tr["steps"], tr["stats"])
+    if "torsion" not in experiments:
+        for d in settings.torsion_deltas:
+            tors_reasons[f"{d:g}"] = "not asked for (--experiments)"
     kept.clear()
     tick("torsion")(1.0)
     # --- torque-free compression (the top free to turn: the twist)
-    if "free" not in partial:
+    if needs["free"]:
         recs, steps, _k, why, st = compress(
             b, True, progress=tick("free"), checkpoint=lambda r: save("free_so_far", r)
         )
         save(
             "free", {"records": recs, "steps": [asdict(s) for s in steps], "why": why, "stats": st}
         )
-    free = partial["free"]
+    free = partial.get("free") or _not_run()
     account("compression", free["steps"], free["stats"])
     account("compression_clamped", clamped["steps"], clamped["stats"])
     fr = free["records"]
@@ -314,19 +380,19 @@ def run(
         "delta_c_contact": dc,
         "delta_c_from": dc_from,
         "contact_reason": contact_reason,
-        "delta_b_linear": b.wedge.delta_b_linear,
-        "delta_b_linear_even": b.wedge.delta_b_even,
+        "delta_b_linear": meta["delta_b_linear"],
+        "delta_b_linear_even": meta["delta_b_even"],
         "imperfection": {
             "mode": "the linear tier's lowest twist mode odd about mid-height",
             "fraction_of_thinnest_hinge": settings.imperfection,
-            "amplitude_mm": b.amplitude_mm,
+            "amplitude_mm": meta["amplitude_mm"],
         },
         "mesh": {
             "level": settings.level,
             "domain": "pi/n wedge, full height, half-turn symmetric (C2) cuts",
-            "elements": int(len(b.wedge.tets)),
-            "dofs": int(3 * len(b.X)),
-            "unknowns": int(b.T.shape[1]),
+            "elements": meta["elements"],
+            "dofs": meta["dofs"],
+            "unknowns": meta["unknowns"],
         },
         "solver": stats,
         "settings": settings.to_dict(),
@@ -335,7 +401,7 @@ def run(
     data.update({k: v for k, v in headline.items() if k not in ("reasons", "clamped")})
     if headline["clamped"] is not None:
         data["compression_clamped"]["summary"] = headline["clamped"]
-    even, odd = b.wedge.delta_b_even, b.wedge.delta_b_linear
+    even, odd = meta["delta_b_even"], meta["delta_b_linear"]
     if even < (1.0 - EVEN_MARGIN) * odd:
         # the domain's limit, said where it matters: the clamped curve past that strain
         headline["reasons"]["compression_clamped"] = (
@@ -349,8 +415,9 @@ def run(
         **{f"torsion@{k}": v for k, v in tors_reasons.items()},
     }
     data["seconds"] = time.perf_counter() - t0
-    data["cached"] = False
-    if done_path is not None:
+    data["cached"] = b is None  # nothing computed: every result asked for was on file
+    data["experiments"] = [e for e in EXPERIMENTS if e in experiments]
+    if done_path is not None and experiments == set(EXPERIMENTS):
         write_all({done_path: json.dumps(data).encode()})
         if part_path.exists():
             part_path.unlink()
