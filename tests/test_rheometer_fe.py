@@ -54,6 +54,10 @@ def test_the_contact_gap_closes_under_a_uniform_squeeze(small_body):
     assert b.gap(x) < g0
 
 
+def _no_nan(token):
+    raise AssertionError(f"{token} in the JSON")
+
+
 def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeypatch):
     monkeypatch.setenv("METAGEN_CACHE", str(tmp_path / "cache"))
     args = [
@@ -77,7 +81,7 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
     # a subset first: the clamped compression and its torsion, no torque-free compression
     res = runner.invoke(app, [*args, "--experiments", "torsion,clamped"])
     assert res.exit_code == 0, res.output
-    sub = json.loads(res.output)
+    sub = json.loads(res.output, parse_constant=_no_nan)
     assert sub["experiments"] == ["clamped", "torsion"]
     assert sub["compression"]["delta"] == [] and "not asked for" in sub["compression"]["stopped"]
     assert sub["compression_clamped"]["delta"] == [0.0, 0.001, 0.002]
@@ -85,7 +89,7 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
     # then everything: the finished experiments are read back, only the rest is computed
     res = runner.invoke(app, args)
     assert res.exit_code == 0, res.output
-    data = json.loads(res.output)
+    data = json.loads(res.output, parse_constant=_no_nan)
     assert data["torsion"] == sub["torsion"]
     assert (
         data["compression_clamped"]["stress_over_Y"] == sub["compression_clamped"]["stress_over_Y"]

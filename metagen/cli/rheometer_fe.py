@@ -195,7 +195,7 @@ def run_fe(
             rows.append(
                 (
                     f"G at {t['delta']:g}",
-                    f"G_n/Y {t['G_n_over_Y']:+.5f}, G_s/Y {t['G_s_over_Y']:+.5f}",
+                    f"G_n/Y {t['G_n_over_Y']:+.3g}, G_s/Y {t['G_s_over_Y']:+.3g}",
                 )
             )
         for k, v in r.items():

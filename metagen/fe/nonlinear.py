@@ -351,10 +351,12 @@ class Problem:
             self.stats["iterations"] += 1
             if self.trace is not None:
                 self.trace.append((dz, res, not stale, step))
-        raise FESolveError(
+        err = FESolveError(
             f"Newton did not converge at dz = {dz:.6g} mm (residual {res:.2e} after {it} "
             "iterations)"
         )
+        err.residual = res if math.isfinite(res) else None
+        raise err
 
     def _residual(self, q, dz, theta) -> float:
         """The residual's norm at (q, theta), inf where an element turns inside out."""
@@ -445,7 +447,7 @@ class Step:
     control: float
     converged: bool
     iterations: int
-    residual: float
+    residual: float | None  # None: a failed try that never had one (an element inverted)
     negative_eigenvalues: int | None
     note: str = ""
 
@@ -476,7 +478,9 @@ def follow(
         try:
             st = state_at(cur, nxt)
         except FESolveError as exc:
-            steps.append(Step(nxt, False, MAX_ITER, math.nan, None, f"{exc}; step cut"))
+            # the failed try's last residual where Newton got one (never NaN in a record)
+            last = getattr(exc, "residual", None)
+            steps.append(Step(nxt, False, MAX_ITER, last, None, f"{exc}; step cut"))
             h *= CUT
             if h < MIN_STEP_FRACTION * first:
                 raise FESolveError(f"the path stopped at {c:.6g}: {exc}") from exc

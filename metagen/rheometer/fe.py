@@ -286,7 +286,9 @@ def run(
         stats["factorizations"] += st.get("factorizations", 0)
         for s in steps:
             if not s["converged"] or s["note"]:
-                stats["failures"].append({"experiment": name, **s})
+                r = s["residual"]
+                ok = r is not None and math.isfinite(r)  # records of old runs held NaN
+                stats["failures"].append({"experiment": name, **s, "residual": r if ok else None})
 
     # the paper's protocol: the torsions start from the *clamped* pre-compression, so that
     # compression runs first (keeping the torsions' starting states), then the torsions at a
