@@ -83,29 +83,52 @@ def run_fe_nonlinear(progress=None) -> dict:
         nums = spring_numbers(p)
         secs = time.perf_counter() - t
         rows.append({"tier": f"spring model ({source})", "seconds": secs + t_const, **nums})
+    import json
+
+    folder = cache_dir() / "rheometer"
     for level in ("coarse", "default"):
         settings = Settings(level=level)
-        path = cache_dir() / "rheometer" / f"{R.cache_key(design, settings)}.json"
-        if not path.exists():
+        path = folder / f"{R.cache_key(design, settings)}.json"
+        if path.exists():
+            if progress:
+                progress(f"nonlinear FE ({level}), from its cache")
+            data = json.loads(path.read_text())
             rows.append(
                 {
                     "tier": f"nonlinear FE ({level})",
-                    "seconds": None,
-                    "note": f"not run: metagen test --tier fe --mesh {level}",
+                    "seconds": data.get("compute_seconds") or data["seconds"],
+                    "delta_c": data["delta_c_contact"],
+                    **{k: data.get(k) for k in EXPERIMENT if k != "delta_c"},
                 }
             )
             continue
-        if progress:
-            progress(f"nonlinear FE ({level}), from its cache")
-        import json
-
-        data = json.loads(path.read_text())
         rows.append(
             {
                 "tier": f"nonlinear FE ({level})",
-                "seconds": data["seconds"],
+                "seconds": None,
+                "note": f"not run: metagen test --tier fe --mesh {level}",
+            }
+        )
+        # the README's shorter run (clamped compression to 0.035 and its torsions), where
+        # its results are on file: read back, never computed here
+        short = Settings(level=level, delta_max=0.035, torsion_deltas=(0.005, 0.03))
+        part = folder / f"{R.cache_key(design, short)}.partial.json"
+        have = json.loads(part.read_text()) if part.exists() else {}
+        if not all(k in have for k in ("meta", "clamped", "torsion@0.005", "torsion@0.03")):
+            continue
+        data = R.run(design, short, cache=folder, experiments=("clamped", "torsion"))
+        cs = data["compression_clamped"]["summary"]
+        rows.append(
+            {
+                "tier": f"nonlinear FE ({level}, clamped to 0.035 and its torsions)",
+                "seconds": data["compute_seconds"],
+                "note": "time not recorded by that run" if data["compute_seconds"] is None else "",
+                "Yeff_pre_over_Y": cs["Yeff_pre_over_Y"],
+                "delta_b": cs["delta_b"],
+                "Yeff_plateau_over_Y": cs["Yeff_plateau_over_Y"],
                 "delta_c": data["delta_c_contact"],
-                **{k: data.get(k) for k in EXPERIMENT if k != "delta_c"},
+                "twist_coefficient": None,
+                "largest_abs_G_n_over_G_s": data["largest_abs_G_n_over_G_s"],
             }
         )
     for r in rows:
@@ -121,7 +144,7 @@ def format_fe_nonlinear(res: dict) -> str:
     lines = ["tier | seconds | " + " | ".join(keys) + " | median x | worst x"]
     lines.append("experiment | | " + " | ".join(f"{EXPERIMENT[k]:g}" for k in keys) + " | |")
     for r in res["rows"]:
-        if r.get("seconds") is None:
+        if r.get("seconds") is None and r.get("Yeff_pre_over_Y") is None:
             lines.append(f"{r['tier']} | {r.get('note', '')}")
             continue
         vals = []
@@ -130,7 +153,9 @@ def format_fe_nonlinear(res: dict) -> str:
             vals.append("none" if v is None else f"{v:.4g}")
         med, worst = r["median_factor"], r["worst_factor"]
         lines.append(
-            f"{r['tier']} | {r['seconds']:.1f} | "
+            f"{r['tier']} | "
+            + (f"{r['seconds']:.1f}" if r["seconds"] is not None else r.get("note") or "?")
+            + " | "
             + " | ".join(vals)
             + f" | {'none' if med is None else f'{med:.2f}'}"
             + f" | {'none' if worst is None else f'{worst:.2f}'}"
@@ -146,19 +171,28 @@ def chart_png(res: dict) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for r in res["rows"]:
-        if r.get("seconds") is None or r.get("median_factor") is None:
-            continue
+    fig, ax = plt.subplots(figsize=(7, 4))
+    shown = [
+        r
+        for r in res["rows"]
+        if r.get("seconds") is not None and r.get("median_factor") is not None
+    ]
+    for r in shown:
         ax.scatter(r["seconds"], r["median_factor"], s=40)
+        # the label inside the axes: toward the left of the points on the right half
+        right = r["seconds"] > 10.0
         ax.annotate(
-            r["tier"],
+            r["tier"].replace(" and its torsions", "\nand its torsions"),
             (r["seconds"], r["median_factor"]),
             fontsize=8,
-            xytext=(4, 4),
+            xytext=(-6 if right else 6, 4),
             textcoords="offset points",
+            ha="right" if right else "left",
         )
     ax.set_xscale("log")
+    if shown:
+        t = [r["seconds"] for r in shown]
+        ax.set_xlim(min(t) / 3.0, max(t) * 3.0)
     ax.axhline(2.0, color="r", lw=0.8, ls="--", label="the goal: within 2x")
     ax.set_xlabel("seconds (this machine)")
     ax.set_ylabel("median factor to the experiment")

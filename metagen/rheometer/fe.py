@@ -85,6 +85,23 @@ def twist_fit(delta: np.ndarray, phi: np.ndarray):
     return float(math.sqrt(slope)), float(-icept / slope)
 
 
+def _compression(b, free_rotation: bool, keep, progress, so_far: str, save):
+    """One compression, as the partial record keeps it (checkpointed at every step under
+    ``so_far``), and the states kept at the ``keep`` strains."""
+    t = time.perf_counter()
+    recs, steps, kept, why, st = compress(
+        b, free_rotation, keep=keep, progress=progress, checkpoint=lambda r: save(so_far, r)
+    )
+    result = {
+        "records": recs,
+        "steps": [asdict(s) for s in steps],
+        "why": why,
+        "stats": st,
+        "seconds": time.perf_counter() - t,
+    }
+    return result, kept
+
+
 def _not_run() -> dict:
     """An experiment that was not asked for: no records, and that as its reason."""
     why = "not run: not asked for (--experiments)"
@@ -264,6 +281,7 @@ def run(
     }
     b = None
     if any(needs.values()) or "meta" not in partial:
+        tb = time.perf_counter()
         b = body(design, settings)
         save(
             "meta",
@@ -274,6 +292,7 @@ def run(
                 "elements": int(len(b.wedge.tets)),
                 "dofs": int(3 * len(b.X)),
                 "unknowns": int(b.T.shape[1]),
+                "seconds": time.perf_counter() - tb,
             },
         )
     meta = partial["meta"]
@@ -296,17 +315,8 @@ def run(
     # makes every step past the onset a hard one)
     kept = {}
     if needs["clamped"]:
-        recs, steps, kept, why, st = compress(
-            b,
-            False,
-            keep=keep,
-            progress=tick("clamped"),
-            checkpoint=lambda r: save("clamped_so_far", r),
-        )
-        save(
-            "clamped",
-            {"records": recs, "steps": [asdict(s) for s in steps], "why": why, "stats": st},
-        )
+        result, kept = _compression(b, False, keep, tick("clamped"), "clamped_so_far", save)
+        save("clamped", result)
     clamped = partial.get("clamped") or _not_run()
     tick("clamped")(1.0)
     # --- torsions at a fixed gap from the clamped states
@@ -314,10 +324,19 @@ def run(
     for k, d in enumerate(keep):
         name = f"torsion@{d:g}"
         if name not in partial and d in kept:
+            tt = time.perf_counter()
             r, stp, sst = twist(
                 b, kept[d], d, progress=lambda x, k=k: tick("torsion")((k + x) / max(1, len(keep)))
             )
-            save(name, {"records": r, "steps": [asdict(s) for s in stp], "stats": sst})
+            save(
+                name,
+                {
+                    "records": r,
+                    "steps": [asdict(s) for s in stp],
+                    "stats": sst,
+                    "seconds": time.perf_counter() - tt,
+                },
+            )
         if name not in partial:
             cr = clamped["records"][-1]
             tors_reasons[f"{d:g}"] = (
@@ -336,12 +355,8 @@ def run(
     tick("torsion")(1.0)
     # --- torque-free compression (the top free to turn: the twist)
     if needs["free"]:
-        recs, steps, _k, why, st = compress(
-            b, True, progress=tick("free"), checkpoint=lambda r: save("free_so_far", r)
-        )
-        save(
-            "free", {"records": recs, "steps": [asdict(s) for s in steps], "why": why, "stats": st}
-        )
+        result, _kept = _compression(b, True, (), tick("free"), "free_so_far", save)
+        save("free", result)
     free = partial.get("free") or _not_run()
     account("compression", free["steps"], free["stats"])
     account("compression_clamped", clamped["steps"], clamped["stats"])
@@ -419,6 +434,14 @@ def run(
     data["seconds"] = time.perf_counter() - t0
     data["cached"] = b is None  # nothing computed: every result asked for was on file
     data["experiments"] = [e for e in EXPERIMENTS if e in experiments]
+    # the FE work behind these results, however many runs it took (None where a record
+    # predates the timing)
+    asked = (["clamped"] if experiments & {"clamped", "torsion"} else []) + (
+        ["free"] if "free" in experiments else []
+    )
+    parts = [meta] + [partial[k] for k in (*asked, *torsion_names) if k in partial]
+    times = [x.get("seconds") for x in parts]
+    data["compute_seconds"] = None if None in times else float(sum(times))
     if done_path is not None and experiments == set(EXPERIMENTS):
         write_all({done_path: json.dumps(data).encode()})
         if part_path.exists():
