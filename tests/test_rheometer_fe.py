@@ -210,11 +210,27 @@ def test_bad_fe_settings_are_refused_by_name_before_any_work(
     assert not any(out.iterdir())
 
 
-@pytest.mark.parametrize("bad", ["twist", "", "clamped,,bogus"])
-def test_an_unknown_experiment_is_refused_by_name(tmp_path, bad):
-    res = runner.invoke(app, ["test", "--tier", "fe", "--experiments", bad, "--out", str(tmp_path)])
+def _a_valid_selection(text: str) -> bool:
+    got = [t.strip() for t in text.split(",") if t.strip()]
+    return bool(got) and all(t in R.EXPERIMENTS for t in got)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    bad=st.one_of(
+        st.just("twist"),
+        st.just(""),
+        st.just("clamped,,bogus"),
+        st.text(max_size=30),
+        st.lists(st.sampled_from([*R.EXPERIMENTS, "Clamped", "torsions", " ", ""])).map(",".join),
+    )
+)
+def test_an_unknown_experiment_is_refused_by_name(tmp_path_factory, bad):
+    assume(not _a_valid_selection(bad) and "\x00" not in bad)
+    out = tmp_path_factory.mktemp("o")
+    res = runner.invoke(app, ["test", "--tier", "fe", "--experiments", bad, "--out", str(out)])
     assert res.exit_code == 2 and "--experiments" in res.output and "Traceback" not in res.output
-    assert not any(tmp_path.iterdir())
+    assert not any(out.iterdir())
 
 
 def test_compression_stops_where_the_walls_meet(monkeypatch, small_body):
