@@ -198,6 +198,47 @@ def test_the_elastica_past_buckling():
         assert P == pytest.approx(P_el, rel=0.02)
 
 
+def test_arc_length_follows_the_elastica_and_stays_on_its_plane():
+    """The torque-free arc length (the rheometer's path past the onset) on the imperfect
+    clamped column, its top free to turn about the axis: from two strain-controlled states
+    past the buckling, arc steps of 0.05 % of L in (dz, theta) along the buckled branch.
+    Every state is converged and lies on the plane normal to its secant through its
+    predictor; the last one's force is the elastica's at its shortening within 2 %."""
+    pr0, t, w, L = _column(0.005)
+    g = {"top": pr0.top}
+    X = pr0.plates.nodes
+    bottom = np.flatnonzero(np.isclose(X[:, 2], 0.0))
+    pl = Plates(X, ((g["top"], -1.0, 1.0), (bottom, 0.0, 0.0)))
+    pr = Problem(pr0.hyper, free_map(pr0.hyper.asm.ndof, pl.dofs()), pl, g["top"], True)
+    E, I, A = RESIN.youngs, w * t**3 / 12, w * t
+    states, _ = follow(
+        pr,
+        [0.006 * L, 0.007 * L],
+        lambda prev, c: pr.solve(c, prev.theta, prev),
+        pr.rest(),
+        first=0.001 * L,
+        largest=0.004 * L,
+    )
+    prev = states[-1]
+    radius = 1.0
+    while prev.dz < 0.012 * L:
+        sec = np.array([prev.dz - prev.before.dz, radius * (prev.theta - prev.before.theta)])
+        tdir = sec / np.linalg.norm(sec)
+        ds = 0.0005 * L
+        st = pr.solve_arc(prev, prev.before, ds, radius)
+        assert st.residual < 1e-5
+        off = np.array([st.dz - prev.dz, radius * (st.theta - prev.theta)]) - ds * tdir
+        assert abs(off @ tdir) < 1e-9 * L  # on the plane through the predictor
+        st.before, prev.before = prev, None
+        prev = st
+    P = prev.force_z
+    bend = prev.dz - P * L / (E * A)
+    m = brentq(lambda m: 2 * (1 - ellipe(m) / ellipk(m)) - bend / L, 1e-12, 0.99)
+    assert P == pytest.approx(16 * ellipk(m) ** 2 * E * I / L**2, rel=0.02)
+    # nothing turns a column about its axis but the box mesh's chiral cut (measured 9e-6 rad)
+    assert abs(prev.theta) < 1e-4
+
+
 def test_the_tangents_inertia_turns_negative_at_eulers_load():
     """A perfect column held on its straight path (its displacement mirror-symmetric about
     the mid-plane, by ties) is stable below Euler's strain and not above: the factor's

@@ -358,6 +358,112 @@ class Problem:
         err.residual = res if math.isfinite(res) else None
         raise err
 
+    def solve_arc(
+        self, prev: State, before: State, ds: float, weight: float, *, max_iter=MAX_ITER, rtol=RTOL
+    ):
+        """Arc length in the plates' (dz, theta), for a torque-free problem past its onset:
+        the next equilibrium a distance ``ds`` (mm) along the path from ``prev``, measured as
+        sqrt(d dz^2 + (weight d theta)^2) (``weight`` mm/rad: a radius, so both are plate
+        displacements). Riks' normal plane: the predictor steps ds along the secant from
+        ``before`` to ``prev``, the corrector stays on the plane through it normal to that
+        secant, with dz one more unknown (bordered twice: the factor of the (q, theta)
+        tangent and the plates' approach). Where the twist runs away from the compression
+        (past a bifurcation) theta leads, where it stalls dz does, without a switch.
+        Backtracks on the residual's norm (the corrector is not an energy descent)."""
+        if not self.free_rotation:
+            raise ValueError("arc length here follows a torque-free path (theta free)")
+        T, h = self.T, self.hyper
+        n = T.shape[1]
+        sec = np.array([prev.dz - before.dz, weight * (prev.theta - before.theta)])
+        norm = float(np.hypot(*sec))
+        if norm == 0.0:
+            raise FESolveError("arc length needs two distinct states to set its direction")
+        t = sec / norm
+        s_ = ds / norm  # of the last step
+        q = prev.q + s_ * (prev.q - before.q)
+        dz, theta = prev.dz + ds * t[0], prev.theta + ds * t[1] / weight
+        a = self.plates.approach()
+        fac = prev.factor
+        last, res, refreshes = math.inf, math.inf, 0
+        for it in range(1, max_iter + 1):
+            u = self.displacement(q, dz, theta)
+            f = h.force(u)
+            t1 = self.plates.motion(dz, theta, 1)
+            R = np.append(T.T @ f, t1 @ f)
+            fz, tq = self.reactions(f)
+            scale = max(abs(fz), np.abs(f).max(), self.force_floor)
+            res = float(np.linalg.norm(R)) / scale
+            if res < rtol:
+                K = h.tangent(u)
+                fac = self._factor(K, dz, theta, f)
+                return State(
+                    u,
+                    q,
+                    dz,
+                    theta,
+                    -fz,
+                    tq,
+                    h.energy(u),
+                    it - 1,
+                    res,
+                    fac.negative,
+                    tangent=K,
+                    factor=fac,
+                    # the iterates are off the path by construction (the plane, not the
+                    # path): their tangents' inertia says nothing of the path's stability,
+                    # which the converged states' own inertia tells
+                    passed_negative=0,
+                    refreshes=refreshes,
+                    dW_ddz=float(a @ f),
+                    dW_dtheta=float(t1 @ f),
+                )
+            if not math.isfinite(res):
+                break
+            stale = not (fac is None or res > MODIFIED_RATE * last)
+            K = None
+            if not stale:
+                K = h.tangent(u)
+                fac = self._factor(K, dz, theta, f)
+                refreshes += 1
+            else:
+                self.stats["modified"] += 1
+                K = h.tangent(u)  # the border needs this state's dR/d dz
+            last = res
+            Ka = K @ a
+            b = np.append(T.T @ Ka, t1 @ Ka)
+            x_R, x_b = fac.solve(R), fac.solve(b)
+            # the plane: t0 d dz + t1 weight d theta = 0 (the predictor lies on it)
+            ddz = (t[1] * weight * x_R[-1]) / (t[0] - t[1] * weight * x_b[-1])
+            d = -(x_R + x_b * ddz)
+            if not (np.all(np.isfinite(d)) and math.isfinite(ddz)):
+                break
+            step, ok = 1.0, False
+            for _ in range(10):
+                qn, tn, zn = q + step * d[:n], theta + step * d[-1], dz + step * ddz
+                try:
+                    rn = self._residual(qn, zn, tn)
+                except FESolveError:
+                    rn = math.inf
+                if rn < res * scale or step < 0.05:
+                    ok = math.isfinite(rn)
+                    break
+                step *= 0.5
+            if not ok:
+                if stale:
+                    fac, last = None, math.inf
+                    continue
+                break
+            q, theta, dz = qn, tn, zn
+            self.stats["iterations"] += 1
+            if self.trace is not None:
+                self.trace.append((dz, res, not stale, step))
+        err = FESolveError(
+            f"arc length did not converge from dz = {prev.dz:.6g} mm by ds = {ds:.3g} mm "
+            f"(residual {res:.2e} after {it} iterations)"
+        )
+        err.residual = res if math.isfinite(res) else None
+        raise err
+
     def _residual(self, q, dz, theta) -> float:
         """The residual's norm at (q, theta), inf where an element turns inside out."""
         u = self.displacement(q, dz, theta)
@@ -452,6 +558,28 @@ class Step:
     note: str = ""
 
 
+def stability_note(cur: State, st: State) -> str:
+    """What the inertia says of the step from ``cur`` to ``st`` ("" where nothing changed)."""
+    if st.negative_eigenvalues is not None and st.passed_negative > st.negative_eigenvalues:
+        return (
+            f"the tangent had {st.passed_negative} negative eigenvalue(s) on the way to this "
+            f"state, which has {st.negative_eigenvalues}: stability was lost within the step "
+            "(a bifurcation or a snap) and Newton, descending the energy, went on along "
+            "the stable branch"
+        )
+    if (
+        cur.negative_eigenvalues is not None
+        and st.negative_eigenvalues is not None
+        and st.negative_eigenvalues != cur.negative_eigenvalues
+    ):
+        return (
+            f"the tangent's negative eigenvalues went {cur.negative_eigenvalues} -> "
+            f"{st.negative_eigenvalues}: stability "
+            + ("lost" if st.negative_eigenvalues > cur.negative_eigenvalues else "regained")
+        )
+    return ""
+
+
 def follow(
     problem: Problem,
     controls: np.ndarray,
@@ -485,24 +613,7 @@ def follow(
             if h < MIN_STEP_FRACTION * first:
                 raise FESolveError(f"the path stopped at {c:.6g}: {exc}") from exc
             continue
-        note = ""
-        if st.negative_eigenvalues is not None and st.passed_negative > st.negative_eigenvalues:
-            note = (
-                f"the tangent had {st.passed_negative} negative eigenvalue(s) on the way to this "
-                f"state, which has {st.negative_eigenvalues}: stability was lost within the step "
-                "(a bifurcation or a snap) and Newton, descending the energy, went on along "
-                "the stable branch"
-            )
-        elif (
-            cur.negative_eigenvalues is not None
-            and st.negative_eigenvalues is not None
-            and st.negative_eigenvalues != cur.negative_eigenvalues
-        ):
-            note = (
-                f"the tangent's negative eigenvalues went {cur.negative_eigenvalues} -> "
-                f"{st.negative_eigenvalues}: stability "
-                + ("lost" if st.negative_eigenvalues > cur.negative_eigenvalues else "regained")
-            )
+        note = stability_note(cur, st)
         steps.append(Step(nxt, True, st.iterations, st.residual, st.negative_eigenvalues, note))
         st.control = nxt
         cur.drop_tangent()  # one tangent alive at a time: it is most of the memory

@@ -34,11 +34,11 @@ from scipy.spatial import cKDTree
 
 from ..design import Design
 from .elasticity import Assembler
-from .errors import FEError
+from .errors import FEError, FESolveError
 from .geometry import REDUCED, FEMesh, MeshSize, mesh_design
 from .hyper import Hyperelastic
 from .material import RESIN, Material
-from .nonlinear import Plates, Problem, Step, follow, free_map
+from .nonlinear import CUT, GROW, MAX_ITER, Plates, Problem, Step, follow, free_map, stability_note
 from .results import LEVELS
 from .solve import ANTI, MIRROR, Conditions, Constrained, Frames, buckling, compression
 
@@ -374,17 +374,96 @@ def compress(b: Body, free_rotation: bool, keep=(), progress=None, checkpoint=No
         if checkpoint is not None:
             checkpoint(records)
 
-    def stop(st):
+    w = 0.5 * (d.r_outer + d.r_inner)  # mm/rad: the plates' twist as a displacement
+
+    def touched():
         if records[-1]["gap_mm"] <= 0.0:
             why["reason"] = "the pore walls touched"
             return True
         return False
 
-    _states, steps = follow(
+    def stop(st):
+        if touched():
+            return True
+        # torque-free, past the onset: the twist runs ahead of the compression, and the
+        # strain is no longer a good control (Newton at a fixed gap lands far off)
+        b_ = st.before
+        if free_rotation and b_ is not None and b_.dz > 0.0:
+            if w * abs(st.theta - b_.theta) > ARC_FROM * abs(st.dz - b_.dz):
+                why["arc_from"] = st.dz / h0
+                return True
+        return False
+
+    states, steps = follow(
         pr, targets, at, rest, first=s.first_step, largest=s.largest_step, on_state=seen, stop=stop
     )
+    if "arc_from" in why and "touched" not in why["reason"]:
+        _arc(pr, states[-2], states[-1], w, h0, s, steps, seen, touched)
     why["initial_gap_mm"] = g0
     return records, steps, kept, why, pr.stats
+
+
+ARC_FROM = 1.0  # the twist's plate displacement over the compression's, per step
+ARC_MIN = 1e-3  # of the first arc step: below this the path gives up
+
+
+def _arc(pr, before, prev, w, h0, s, steps, seen, touched):
+    """Arc length from ``prev`` (on in steps that adapt as follow's do) to delta_max or
+    the walls' contact; the last step lands on delta_max exactly (by strain control)."""
+    end = s.delta_max * h0
+    ds = float(np.hypot(prev.dz - before.dz, w * (prev.theta - before.theta)))
+    first, note = (
+        ds,
+        (
+            f"from delta = {prev.dz / h0:.5g} the twist runs ahead of the compression (past the "
+            "onset): arc length in the plates' (gap, twist) takes over from strain control"
+        ),
+    )
+    while prev.dz < end - 1e-12:
+        try:
+            st = pr.solve_arc(prev, before, ds, w)
+            if st.dz > end:  # past the end: land on it by strain control from prev
+                st = pr.solve(end, prev.theta, prev)
+        except FESolveError as exc:
+            steps.append(
+                Step(
+                    prev.dz / h0,
+                    False,
+                    MAX_ITER,
+                    getattr(exc, "residual", None),
+                    None,
+                    f"{exc}; arc step cut",
+                )
+            )
+            ds *= CUT
+            if ds < ARC_MIN * first:
+                raise FESolveError(
+                    f"the arc-length path stopped at delta = {prev.dz / h0:.6g}: {exc}"
+                ) from exc
+            continue
+        delta = st.dz / h0
+        extra = stability_note(prev, st)
+        steps.append(
+            Step(
+                delta,
+                True,
+                st.iterations,
+                st.residual,
+                st.negative_eigenvalues,
+                "; ".join(x for x in (note, extra) if x),
+            )
+        )
+        note = ""
+        st.control = delta
+        prev.drop_tangent()
+        st.before = prev
+        before.before = None
+        before, prev = prev, st
+        seen(delta, st)
+        if touched():
+            break
+        if st.refreshes <= 2 and st.iterations <= 12:
+            ds = min(ds * GROW, s.largest_step * h0)
 
 
 def twist(b: Body, start, delta: float, progress=None):
