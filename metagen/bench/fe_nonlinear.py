@@ -109,18 +109,20 @@ def run_fe_nonlinear(progress=None) -> dict:
                 "note": f"not run: metagen test --tier fe --mesh {level}",
             }
         )
-        # the README's shorter run (clamped compression to 0.035 and its torsions), where
-        # its results are on file: read back, never computed here
-        short = Settings(level=level, delta_max=0.035, torsion_deltas=(0.005, 0.03))
+        # the README's run without the torque-free compression (`--delta-max 0.11
+        # --experiments clamped,torsion`: the clamped compression to contact and the four
+        # torsions), where its results are on file: read back, never computed here
+        short = Settings(level=level, delta_max=0.11)
         part = folder / f"{R.cache_key(design, short)}.partial.json"
         have = json.loads(part.read_text()) if part.exists() else {}
-        if not all(k in have for k in ("meta", "clamped", "torsion@0.005", "torsion@0.03")):
+        need = ["meta", "clamped", *(f"torsion@{d:g}" for d in short.torsion_deltas)]
+        if not all(k in have for k in need):
             continue
         data = R.run(design, short, cache=folder, experiments=("clamped", "torsion"))
         cs = data["compression_clamped"]["summary"]
         rows.append(
             {
-                "tier": f"nonlinear FE ({level}, clamped to 0.035 and its torsions)",
+                "tier": f"nonlinear FE ({level}, clamped to contact and its torsions)",
                 "seconds": data["compute_seconds"],
                 "note": "time not recorded by that run" if data["compute_seconds"] is None else "",
                 "Yeff_pre_over_Y": cs["Yeff_pre_over_Y"],
