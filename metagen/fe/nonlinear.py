@@ -292,26 +292,7 @@ class Problem:
             scale = max(abs(fz), np.abs(f).max(), self.force_floor)
             res = float(np.linalg.norm(r)) / scale
             if res < rtol:
-                K = h.tangent(u)
-                fac = self._factor(K, dz, theta, f)
-                return State(
-                    u,
-                    q,
-                    dz,
-                    theta,
-                    -fz,
-                    tq,
-                    h.energy(u),
-                    it - 1,
-                    res,
-                    fac.negative,
-                    tangent=K,
-                    factor=fac,
-                    passed_negative=passed,
-                    refreshes=refreshes,
-                    dW_ddz=float(self.plates.approach() @ f),
-                    dW_dtheta=float(self.plates.motion(dz, theta, 1) @ f),
-                )
+                return self._converged(u, q, dz, theta, f, it - 1, res, passed, refreshes)
             if not math.isfinite(res):
                 break
             stale = not (fac is None or res > MODIFIED_RATE * last)
@@ -394,29 +375,10 @@ class Problem:
             scale = max(abs(fz), np.abs(f).max(), self.force_floor)
             res = float(np.linalg.norm(R)) / scale
             if res < rtol:
-                K = h.tangent(u)
-                fac = self._factor(K, dz, theta, f)
-                return State(
-                    u,
-                    q,
-                    dz,
-                    theta,
-                    -fz,
-                    tq,
-                    h.energy(u),
-                    it - 1,
-                    res,
-                    fac.negative,
-                    tangent=K,
-                    factor=fac,
-                    # the iterates are off the path by construction (the plane, not the
-                    # path): their tangents' inertia says nothing of the path's stability,
-                    # which the converged states' own inertia tells
-                    passed_negative=0,
-                    refreshes=refreshes,
-                    dW_ddz=float(a @ f),
-                    dW_dtheta=float(t1 @ f),
-                )
+                # the iterates are off the path by construction (the plane, not the path):
+                # their tangents' inertia says nothing of the path's stability, which the
+                # converged states' own inertia tells
+                return self._converged(u, q, dz, theta, f, it - 1, res, 0, refreshes)
             if not math.isfinite(res):
                 break
             stale = not (fac is None or res > MODIFIED_RATE * last)
@@ -463,6 +425,32 @@ class Problem:
         )
         err.residual = res if math.isfinite(res) else None
         raise err
+
+    def _converged(self, u, q, dz, theta, f, iterations, res, passed, refreshes) -> State:
+        """The converged state at u, with its tangent factored (the next step's predictor and
+        the state's inertia) and the plates' reactions."""
+        h = self.hyper
+        K = h.tangent(u)
+        fac = self._factor(K, dz, theta, f)
+        fz, tq = self.reactions(f)
+        return State(
+            u,
+            q,
+            dz,
+            theta,
+            -fz,
+            tq,
+            h.energy(u),
+            iterations,
+            res,
+            fac.negative,
+            tangent=K,
+            factor=fac,
+            passed_negative=passed,
+            refreshes=refreshes,
+            dW_ddz=float(self.plates.approach() @ f),
+            dW_dtheta=float(self.plates.motion(dz, theta, 1) @ f),
+        )
 
     def _residual(self, q, dz, theta) -> float:
         """The residual's norm at (q, theta), inf where an element turns inside out."""
