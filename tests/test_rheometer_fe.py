@@ -16,7 +16,7 @@ from metagen.fe.rheometer import Settings, body, compress
 from metagen.rheometer import fe as R
 
 runner = CliRunner()
-SMALL = Design(layers=2)  # the shortest part: the cheapest real wedge
+SMALL = Design(layers=2)  # a short part: a cheap real wedge (the CLI run takes one layer)
 SHORT = Settings(
     delta_max=0.002, torsion_deltas=(0.002,), phis=(0.1,), first_step=0.002, largest_step=0.002
 )
@@ -65,7 +65,7 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
         "--tier",
         "fe",
         "--layers",
-        "2",
+        "1",
         "--delta-max",
         "0.002",
         "--delta",

@@ -13,7 +13,11 @@ negative eigenvalue, a lost stability, is reported where it appears, never stepp
 
 from __future__ import annotations
 
+import functools
+import glob
 import math
+import os
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -174,6 +178,7 @@ class Factor:
         import pypardiso
 
         self.kind = "PARDISO"
+        _locate_mkl()
         s = pypardiso.PyPardisoSolver(mtype=-2)
         s.set_iparm(11, 1)  # scaling and weighted matching: stable pivots for indefinite K
         s.set_iparm(13, 1)
@@ -215,6 +220,19 @@ class Factor:
         if self.kind == "PARDISO":
             return self._s.solve(self._A, np.asarray(b, float))
         return self._lu.solve(b)
+
+
+@functools.cache
+def _locate_mkl() -> None:
+    """Find MKL's runtime once a process. pypardiso looks for it on every solver it makes
+    (ctypes' find_library, then a recursive glob of the environment): 0.3 s a
+    factorisation here, which a nonlinear path pays hundreds of times. Its own variable,
+    PYPARDISO_MKL_RT, skips the search; set it to what that search would find."""
+    if os.environ.get("PYPARDISO_MKL_RT"):
+        return
+    found = sorted(glob.glob(f"{sys.prefix}/[Ll]ib*/**/*mkl_rt*", recursive=True), key=len)
+    if found:
+        os.environ["PYPARDISO_MKL_RT"] = found[0]
 
 
 def factor(K: sp.spmatrix) -> Factor:
