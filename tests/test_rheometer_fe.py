@@ -3,6 +3,7 @@ the CLI (files true to the JSON, the cache, the resume), and its refusals."""
 
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -12,7 +13,8 @@ from typer.testing import CliRunner
 
 from metagen.cli import app
 from metagen.design import Design
-from metagen.fe.rheometer import Settings, body, compress
+from metagen.fe.errors import FEError
+from metagen.fe.rheometer import Settings, _record, body, compress
 from metagen.rheometer import fe as R
 
 runner = CliRunner()
@@ -52,6 +54,62 @@ def test_the_contact_gap_closes_under_a_uniform_squeeze(small_body):
     x = b.X.copy()
     x[:, 2] = b.wedge.z_mid + 0.9 * (x[:, 2] - b.wedge.z_mid)
     assert b.gap(x) < g0
+
+
+ONE = Design(layers=1)
+
+
+@pytest.fixture(scope="module")
+def both_domains():
+    """The one-layer part on the wedge and on the sector, with the same seeded (odd) mode."""
+    return {dom: body(ONE, replace(SHORT, domain=dom)) for dom in ("wedge", "sector")}
+
+
+def test_the_sector_pairs_its_cuts_by_the_turn_and_holds_both_families(both_domains):
+    """Every cyclic tie maps a node of one cut to its partner turned by 2 pi / n, and the
+    seeded mode of either family repeats by that turn; the odd one is the wedge's."""
+    b = both_domains["sector"]
+    w = b.wedge
+    assert w.copies == ONE.pores and len(w.ties) > 0
+    R_ = w.images[0][1]
+    assert np.allclose(R_ @ R_.T, np.eye(3)) and R_[2, 2] == 1.0
+    for slave, master, Rt in w.ties:
+        assert np.allclose(Rt, R_)
+        assert np.allclose(w.nodes[slave], R_ @ w.nodes[master], atol=1e-9)
+        assert np.allclose(w.mode[slave], R_ @ w.mode[master], atol=1e-9)
+    sector_even = body(ONE, replace(SHORT, domain="sector", seed="even")).wedge
+    for slave, master, _R in sector_even.ties:
+        assert np.allclose(sector_even.mode[slave], R_ @ sector_even.mode[master], atol=1e-9)
+    # the families differ in how the mode behaves under the mirror at mid-height
+    lo = sector_even.nodes[:, 2] < sector_even.z_mid - 1e-9
+    assert not np.allclose(sector_even.mode[lo], w.mode[lo])
+    assert w.delta_b_linear == both_domains["wedge"].wedge.delta_b_linear
+
+
+def test_the_sector_and_the_wedge_agree_where_the_state_keeps_the_half_turn(both_domains):
+    """Seeded with the same (odd) mode, the sector's state is the wedge's extended by its
+    symmetry: the same contact gap at rest, and one compression step gives the same plate
+    force (per part) and ring rotations."""
+    w, s = both_domains["wedge"], both_domains["sector"]
+    assert s.gap(s.X) == pytest.approx(w.gap(w.X), rel=1e-9)
+    got = {}
+    for dom, b in both_domains.items():
+        pr = b.problem(False)
+        st = pr.solve(0.001 * ONE.h0, 0.0, pr.rest())
+        rec = _record(b, st, 0.001, 0.0)
+        got[dom] = (rec["force_N"], rec["ring_rotation_rad"])
+    assert got["sector"][0] == pytest.approx(got["wedge"][0], rel=1e-6)
+    assert got["sector"][1] == pytest.approx(got["wedge"][1], rel=2e-3)
+
+
+def test_the_wedge_refuses_the_even_family_by_name(tmp_path):
+    with pytest.raises(FEError, match="even"):
+        Settings(seed="even")
+    res = runner.invoke(
+        app, ["test", "--tier", "fe", "--imperfection-mode", "both", "--out", str(tmp_path)]
+    )
+    assert res.exit_code == 2 and "--imperfection-mode" in res.output
+    assert "--domain sector" in res.output and not any(tmp_path.iterdir())
 
 
 def _no_nan(token):

@@ -145,6 +145,17 @@ def predict(json_out: C.Json = False, *, opts: dict):
             )
 
 
+class FEDomain(StrEnum):
+    wedge = "wedge"
+    sector = "sector"
+
+
+class Family(StrEnum):
+    odd = "odd"
+    even = "even"
+    both = "both"
+
+
 class Tier(StrEnum):
     spring = "spring"
     fe = "fe"
@@ -197,6 +208,21 @@ def test_harness(
             metavar="LIST",
         ),
     ] = None,
+    domain: Annotated[
+        FEDomain,
+        typer.Option(
+            help="With --tier fe: wedge (pi/n, half-turn cuts: the twist odd about "
+            "mid-height only) or sector (2 pi/n, cyclic cuts: both twist families; twice the "
+            "unknowns)."
+        ),
+    ] = FEDomain.wedge,
+    imperfection_mode: Annotated[
+        Family,
+        typer.Option(
+            help="With --tier fe: the twist family seeded as the imperfection, odd or even "
+            "about mid-height or both (even and both need --domain sector)."
+        ),
+    ] = Family.odd,
     json_out: C.Json = False,
     *,
     opts: dict,
@@ -209,7 +235,17 @@ def test_harness(
         from .rheometer_fe import run_fe
 
         return run_fe(
-            opts, name, out, mesh.value, imperfection, delta_max, json_out, phi_max, experiments
+            opts,
+            name,
+            out,
+            mesh.value,
+            imperfection,
+            delta_max,
+            json_out,
+            phi_max,
+            experiments,
+            domain.value,
+            imperfection_mode.value,
         )
     with C.guard("running the virtual experiments", opts):
         from ..rheometer import spring

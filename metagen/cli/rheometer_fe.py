@@ -10,7 +10,13 @@ from . import common as C
 
 
 def _fe_settings(
-    level: str, imperfection: float, delta: str | None, delta_max: float = 0.2, phi_max=0.1
+    level: str,
+    imperfection: float,
+    delta: str | None,
+    delta_max: float = 0.2,
+    phi_max=0.1,
+    domain: str = "wedge",
+    seed: str = "odd",
 ):
     import math
 
@@ -23,6 +29,13 @@ def _fe_settings(
         raise ParameterError("--delta-max", delta_max, "0.001 .. 0.4 (compression strain)")
     if not (math.isfinite(phi_max) and 0.001 <= phi_max <= 0.5):
         raise ParameterError("--phi-max", phi_max, "0.001 .. 0.5 (rad, the torsion's amplitude)")
+    if domain == "wedge" and seed != "odd":
+        raise ParameterError(
+            "--imperfection-mode",
+            seed,
+            "odd on the wedge (its half-turn cuts hold only that family); even or both need "
+            "--domain sector",
+        )
     extra = C.parse_deltas(delta)
     deltas = set(TORSION_DELTAS)
     if extra is not None:
@@ -44,6 +57,8 @@ def _fe_settings(
         phi_max=phi_max,
         # the recorded angles: quarters of the amplitude (the paper's fits are over phi < 0.2)
         phis=tuple(round(phi_max * k / 4, 12) for k in (1, 2, 3, 4)),
+        domain=domain,
+        seed=seed,
     )
 
 
@@ -94,6 +109,8 @@ def run_fe(
     json_out: bool,
     phi_max: float = 0.1,
     experiments: str | None = None,
+    domain: str = "wedge",
+    seed: str = "odd",
 ):
     with C.guard("running the nonlinear FE rheometer", opts):
         from ..calibration import cache_dir
@@ -103,7 +120,9 @@ def run_fe(
         resolved = C.resolve(opts, strict_model=False)
         name = name or resolved.meta.get("name", "part")
         C.check_name(name)
-        settings = _fe_settings(level, imperfection, opts["delta"], delta_max, phi_max)
+        settings = _fe_settings(
+            level, imperfection, opts["delta"], delta_max, phi_max, domain, seed
+        )
         chosen = _experiments(experiments)
         with C.progress_bar("nonlinear FE") as update:
             data = R.run(

@@ -25,6 +25,7 @@ Units inside: mm, N, MPa, rad. Strains are plate approach over h0 as everywhere 
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -42,10 +43,17 @@ from .nonlinear import CUT, GROW, MAX_ITER, Plates, Problem, Step, follow, free_
 from .results import LEVELS
 from .solve import ANTI, MIRROR, Conditions, Constrained, Frames, buckling, compression
 
-RHEOMETER_VERSION = 2  # 2: the imperfection's sign fixed (was the eigensolver's)
+RHEOMETER_VERSION = (
+    3  # 2: the imperfection's sign fixed; 3: the wedge's ring rotations over a period
+)
 TORSION_DELTAS = (0.005, 0.03, 0.06, 0.10)
 TORSION_PHIS = (0.025, 0.05, 0.075, 0.1)  # rad, the torsion's recorded angles
 _FLIP = [0, 2, 1, 3, 6, 5, 4, 7, 9, 8]  # a tet's nodes reordered after a reflection
+DOMAINS = {
+    "wedge": "pi/n wedge, full height, half-turn symmetric (C2) cuts",
+    "sector": "2 pi/n sector, full height, cyclic cuts (both twist families)",
+}
+SEEDS = ("odd", "even", "both")
 
 
 @dataclass(frozen=True)
@@ -62,6 +70,8 @@ class Settings:
     first_step: float = 0.002
     largest_step: float = 0.01
     material: Material = RESIN
+    domain: str = "wedge"  # or "sector": the 2 pi / n cyclic sector, both twist families
+    seed: str = "odd"  # the seeded twist family: odd or even about mid-height, or both
 
     def __post_init__(self):
         if self.level not in LEVELS:
@@ -77,6 +87,15 @@ class Settings:
         for d in self.torsion_deltas:
             if not (0.0 <= d <= self.delta_max):
                 raise FEError(f"torsion pre-compression {d!r}: expected 0 .. delta_max")
+        if self.domain not in DOMAINS:
+            raise FEError(f"domain {self.domain!r}: expected one of {', '.join(DOMAINS)}")
+        if self.seed not in SEEDS:
+            raise FEError(f"seeded mode {self.seed!r}: expected one of {', '.join(SEEDS)}")
+        if self.domain == "wedge" and self.seed != "odd":
+            raise FEError(
+                f"seeded mode {self.seed!r} on the wedge: its half-turn cuts hold only the "
+                "twist family odd about mid-height; seed the even one on the sector"
+            )
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -105,54 +124,77 @@ class Wedge:
     upper_nodes: int
     mesh_seconds: float
     cuts: dict  # key -> angle
+    # how the part continues across the cuts, for the gap: (angle of the cut whose nearby
+    # nodes are imaged, Q) with the image Q (x - c) + c, c on the axis at mid-height
+    images: list = None
+    domain: str = "wedge"
+
+
+def _reflect(nodes: np.ndarray, tets: np.ndarray, on_plane: np.ndarray, M: np.ndarray, c):
+    """The mesh and its mirror image x -> M (x - c) + c, sharing the nodes on the mirror
+    plane: (nodes, tets, map from each node to its image)."""
+    n = len(nodes)
+    image = np.where(on_plane, np.arange(n), -1)
+    new = np.flatnonzero(~on_plane)
+    image[new] = n + np.arange(len(new))
+    nodes = np.vstack([nodes, (nodes[new] - c) @ M.T + c])
+    return nodes, np.vstack([tets, image[tets][:, _FLIP]]), image
 
 
 def _mirror(mesh: FEMesh):
     """The lower half as the mirror image of the upper one about z_mid: (nodes, tets,
     map from upper node to its mirror)."""
-    n = mesh.n_nodes
-    on_mid = np.zeros(n, bool)
+    on_mid = np.zeros(mesh.n_nodes, bool)
     on_mid[mesh.groups["zmid"]] = True
-    low = np.where(on_mid, np.arange(n), -1)
-    new = np.flatnonzero(~on_mid)
-    low[new] = n + np.arange(len(new))
-    X = mesh.nodes
-    Xl = X[new].copy()
-    Xl[:, 2] = 2.0 * mesh.z_mid - Xl[:, 2]
-    nodes = np.vstack([X, Xl])
-    tets = np.vstack([mesh.tets, low[mesh.tets][:, _FLIP]])
-    return nodes, tets, low
+    return _reflect(mesh.nodes, mesh.tets, on_mid, _MZ, np.array([0.0, 0.0, mesh.z_mid]))
 
 
-def _odd_mode(design: Design, mesh: FEMesh, mat: Material):
-    """The lowest mode of the twist family odd about mid-height on the upper half, its
-    critical strain (the linear tier's analysis, restricted to the family the wedge holds),
-    and the even family's critical strain (the family it cannot hold)."""
+_MZ = np.diag([1.0, 1.0, -1.0])
+
+
+def _unit(mode: np.ndarray) -> np.ndarray:
+    """A mode scaled to a largest component of +1: the eigensolver's sign is arbitrary, this
+    one is reproducible (the first of equal components, the upper half's for either sign)."""
+    return mode / mode.flat[int(np.argmax(np.abs(mode)))]
+
+
+def _modes(design: Design, mesh: FEMesh, mat: Material):
+    """The lowest modes of the two twist families on the upper half (the linear tier's
+    analysis): odd about mid-height (the rings turn oppositely above and below it, the
+    plates' relative twist; the wedge's family) and even (the rings turn most at mid-height
+    with the ends held: the paper's clamped pattern). Returns (odd mode, its critical strain,
+    even mode, its critical strain)."""
     asm = Assembler(mesh.nodes, mesh.tets)
     frames = Frames(mesh, asm.stiffness(mat))
     dz = design.h0 / 2.0
     u = Constrained(frames, compression(dz)).solve()
     KG = frames.rotate(asm.geometric(u, mat))
     lam, modes = buckling(Constrained(frames, Conditions(ANTI, ANTI, ANTI)), KG, 1)
-    even, _ = buckling(Constrained(frames, Conditions(ANTI, ANTI, MIRROR)), KG, 1)
-    return modes[:, 0], float(lam[0]), float(even[0])
+    even, emodes = buckling(Constrained(frames, Conditions(ANTI, ANTI, MIRROR)), KG, 1)
+    return modes[:, 0], float(lam[0]), emodes[:, 0], float(even[0])
+
+
+@functools.lru_cache(maxsize=2)
+def _quarter(design: Design, level: str, material: Material):
+    """The meshed quarter (a pore's mid-plane to a beam's, upper half) and its two families'
+    modes: what both domains are made of, kept for the process's next run of the design
+    (a resumed or extended run, the other domain) rather than meshed and analysed again."""
+    mesh = mesh_design(design, REDUCED, MeshSize().scaled(LEVELS[level]))
+    return mesh, _modes(design, mesh, material)
 
 
 def wedge(design: Design, settings: Settings) -> Wedge:
-    """Mesh the design's wedge at the settings' level and seed its imperfection."""
+    """Mesh the design's domain at the settings' level and seed its imperfection."""
+    if settings.domain == "sector":
+        return sector(design, settings)
     t0 = time.perf_counter()
-    mesh = mesh_design(design, REDUCED, MeshSize().scaled(LEVELS[settings.level]))
-    phi, dlin, deven = _odd_mode(design, mesh, settings.material)
+    mesh, (phi, dlin, _even, deven) = _quarter(design, settings.level, settings.material)
     nodes, tets, low = _mirror(mesh)
     P = phi.reshape(-1, 3)
     mode = np.zeros_like(nodes)
     mode[: mesh.n_nodes] = P
-    mode[low] = P * [-1.0, -1.0, 1.0]  # odd about mid-height: u(M x) = -M u(x)
-    # the eigensolver's sign is arbitrary: fix it (the largest component positive; the
-    # first of equal ones, which is the upper half's for either sign), so that a run, its
-    # cache and its twist's sense are reproducible
-    big = int(np.argmax(np.abs(mode)))
-    mode /= mode.flat[big]
+    mode[low] = -P @ _MZ  # odd about mid-height: u(M x) = -M u(x)
+    mode = _unit(mode)
     ties = []
     on_mid = set(mesh.groups["zmid"].tolist())
     on_top = set(mesh.groups["top"].tolist())
@@ -184,6 +226,86 @@ def wedge(design: Design, settings: Settings) -> Wedge:
         upper_nodes=mesh.n_nodes,
         mesh_seconds=time.perf_counter() - t0,
         cuts=cuts,
+        images=[
+            (ang, 2.0 * np.outer(_radial(ang), _radial(ang)) - np.eye(3)) for ang in cuts.values()
+        ],
+    )
+
+
+def _radial(ang: float) -> np.ndarray:
+    return np.array([math.cos(ang), math.sin(ang), 0.0])
+
+
+def _turn(ang: float) -> np.ndarray:
+    """The rotation by ``ang`` about the part's axis."""
+    c, s = math.cos(ang), math.sin(ang)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def sector(design: Design, settings: Settings) -> Wedge:
+    """The 2 pi / n sector over the full height: the meshed quarter (a pore's mid-plane to a
+    beam's, upper half) mirrored about the beam's plane and then about mid-height. Its two
+    cut faces are pore mid-planes, the second the first's image under the turn by 2 pi / n
+    node for node (a point of a plane through the axis lands on the same place reflected
+    about the beam's plane as turned by twice its angle), tied cyclically: u(R x) = R u(x).
+    Nothing else is imposed, so the sector holds both twist families and any state that
+    repeats pore by pore; it is twice the wedge."""
+    t0 = time.perf_counter()
+    mesh, (odd, dlin, even, deven) = _quarter(design, settings.level, settings.material)
+    (pore,) = [k for k, (_a, is_pore) in mesh.phi_planes.items() if is_pore]
+    (beam,) = [k for k, (_a, is_pore) in mesh.phi_planes.items() if not is_pore]
+    a0, ab = mesh.phi_planes[pore][0], mesh.phi_planes[beam][0]
+    nb = np.array([-math.sin(ab), math.cos(ab), 0.0])
+    Mb = np.eye(3) - 2.0 * np.outer(nb, nb)  # the mirror in the beam's plane
+    on_beam = np.zeros(mesh.n_nodes, bool)
+    on_beam[mesh.groups[beam]] = True
+    origin = np.zeros(3)
+    n1, t1, bm = _reflect(mesh.nodes, mesh.tets, on_beam, Mb, origin)
+    on_mid = np.zeros(len(n1), bool)
+    on_mid[mesh.groups["zmid"]] = True
+    on_mid[bm[mesh.groups["zmid"]]] = True
+    c = np.array([0.0, 0.0, mesh.z_mid])
+    nodes, tets, low = _reflect(n1, t1, on_mid, _MZ, c)
+
+    def extend(phi, z_sign):
+        # both families are antisymmetric about the beam's plane, u(Mb x) = -Mb u(x); about
+        # mid-height the odd one is too (z_sign -1) and the even one symmetric (+1)
+        P = phi.reshape(-1, 3)
+        m1 = np.zeros_like(n1)
+        m1[: mesh.n_nodes] = P
+        m1[bm] = -P @ Mb.T
+        m = np.zeros_like(nodes)
+        m[: len(n1)] = m1
+        m[low] = z_sign * m1 @ _MZ
+        return _unit(m)
+
+    seeds = {"odd": (extend(odd, -1.0),), "even": (extend(even, 1.0),)}
+    seeds["both"] = seeds["odd"] + seeds["even"]
+    mode = _unit(sum(seeds[settings.seed]))
+    R = _turn(2.0 * (ab - a0))
+    top_upper = np.unique(np.concatenate([mesh.groups["top"], bm[mesh.groups["top"]]]))
+    plate = set(top_upper.tolist()) | set(low[top_upper].tolist())
+    ties = {}
+    for i in mesh.groups[pore]:
+        for master, slave in ((i, bm[i]), (low[i], low[bm[i]])):
+            if int(master) not in plate:
+                ties[int(slave)] = (int(slave), int(master), R)
+    return Wedge(
+        nodes=nodes,
+        tets=tets,
+        top=top_upper,
+        bottom=low[top_upper],
+        ties=list(ties.values()),
+        copies=design.pores,
+        z_mid=mesh.z_mid,
+        mode=mode,
+        delta_b_linear=dlin,
+        delta_b_even=deven,
+        upper_nodes=len(n1),
+        mesh_seconds=time.perf_counter() - t0,
+        cuts={"start": a0, "end": 2.0 * ab - a0},
+        images=[(a0, R), (2.0 * ab - a0, R.T)],
+        domain="sector",
     )
 
 
@@ -197,7 +319,19 @@ class Gap:
     the wall nodes near a cut are paired with the half-turn images of those across it too. The
     signed gap of a pair is their separation along the reference direction between them."""
 
-    def __init__(self, nodes: np.ndarray, tets: np.ndarray, cuts: dict, z_mid: float, reach: float):
+    def __init__(
+        self,
+        nodes: np.ndarray,
+        tets: np.ndarray,
+        cuts: dict,
+        images: list,
+        z_mid: float,
+        reach: float,
+        reference: np.ndarray | None = None,
+    ):
+        # what lies on a cut is decided on the perfect geometry (``reference``): the seeded
+        # mode moves a cut's nodes off its plane, and a cut's faces are no walls
+        ref = nodes if reference is None else reference
         faces = np.vstack(
             [tets[:, [0, 1, 2]], tets[:, [0, 1, 3]], tets[:, [0, 2, 3]], tets[:, [1, 2, 3]]]
         )
@@ -214,22 +348,28 @@ class Gap:
         er = np.column_stack([ctr[:, 0], ctr[:, 1], np.zeros(len(ctr))])
         er /= np.linalg.norm(er, axis=1)[:, None]
         wall = (np.abs(np.einsum("ij,ij->i", nrm, er)) < 0.3) & (np.abs(nrm[:, 2]) < 0.95)
-        for ang in cuts.values():
-            pn = np.array([-math.sin(ang), math.cos(ang), 0.0])
-            wall &= np.abs(ctr @ pn) > 1e-6
+        planes = [np.array([-math.sin(a), math.cos(a), 0.0]) for a in cuts.values()]
+        rc = (ref[F[:, 0]] + ref[F[:, 1]] + ref[F[:, 2]]) / 3.0
+        for pn in planes:
+            wall &= np.abs(rc @ pn) > 1e-6
         idx = F[wall].ravel()
         acc = np.zeros((len(nodes), 3))
         np.add.at(acc, idx, np.repeat(nrm[wall], 3, axis=0))
         self.nodes_idx = np.unique(idx)
         n = acc[self.nodes_idx]
+        # a node on a cut sees the wall on one side of it only; the part is its mirror image
+        # across the cut, so the wall's normal there lies in the cut's plane
+        for pn in planes:
+            on = np.abs(ref[self.nodes_idx] @ pn) < 1e-6
+            n[on] -= np.outer(n[on] @ pn, pn)
         self.normals = n / np.linalg.norm(n, axis=1)[:, None]
-        self.cuts, self.z_mid, self.reach = cuts, z_mid, reach
+        self.images, self.z_mid, self.reach = images, z_mid, reach
         X = nodes[self.nodes_idx]
         pts, nr, src, img = [X], [self.normals], [np.arange(len(X))], [np.full(len(X), -1)]
-        for k, ang in enumerate(cuts.values()):
+        for k, (ang, Q) in enumerate(images):
             pn = np.array([-math.sin(ang), math.cos(ang), 0.0])
             near = np.abs(X @ pn) < reach
-            Xi, ni = self._image(X[near], ang), self._image_vec(self.normals[near], ang)
+            Xi, ni = self._image(X[near], Q), self.normals[near] @ Q.T
             pts.append(Xi)
             nr.append(ni)
             src.append(np.flatnonzero(near))
@@ -249,18 +389,9 @@ class Gap:
         self.dirs = d[keep] / dist[:, None]
         self.initial = float(dist.min()) if len(dist) else math.inf
 
-    def _image(self, X, ang):
-        er = np.array([math.cos(ang), math.sin(ang), 0.0])
-        C = 2.0 * np.outer(er, er) - np.eye(3)
-        Y = X.copy()
-        Y[:, 2] -= self.z_mid
-        Y = Y @ C.T
-        Y[:, 2] += self.z_mid
-        return Y
-
-    def _image_vec(self, V, ang):
-        er = np.array([math.cos(ang), math.sin(ang), 0.0])
-        return V @ (2.0 * np.outer(er, er) - np.eye(3)).T
+    def _image(self, X, Q):
+        c = np.array([0.0, 0.0, self.z_mid])
+        return (X - c) @ Q.T + c
 
     def __call__(self, x: np.ndarray) -> float:
         """The smallest signed gap (mm) in the deformed positions x (all nodes)."""
@@ -268,15 +399,19 @@ class Gap:
             return math.inf
         X = x[self.nodes_idx]
         pts = [X]
-        for k, ang in enumerate(self.cuts.values()):
-            pts.append(self._image(X[self._src[self._img == k]], ang))
+        for k, (_ang, Q) in enumerate(self.images):
+            pts.append(self._image(X[self._src[self._img == k]], Q))
         P = np.vstack(pts)
         return float(np.min(np.einsum("ij,ij->i", P[self.j] - P[self.i], self.dirs)))
 
 
-def ring_rotations(design: Design, X: np.ndarray, u: np.ndarray) -> list[float]:
+def ring_rotations(design: Design, X: np.ndarray, u: np.ndarray, half_turn: bool) -> list[float]:
     """Each horizontal ring's mean rotation about the axis (rad), bottom to top: the mean of
-    u_phi / r over the nodes within 8 % of a pitch of the ring's height."""
+    u_phi / r over the nodes within 8 % of a pitch of the ring's height, over one period of
+    the part (2 pi / n). The wedge is half a period; its other half is its half-turn image,
+    which carries ring j to ring (layers - j) and turns u_phi to -u_phi (``half_turn``: the
+    mean is then (rot_j - rot_(layers - j)) / 2, not the wedge's own, which is biased by how
+    the rotation varies around the ring)."""
     x = X + u
     ang = np.arctan2(x[:, 1], x[:, 0]) - np.arctan2(X[:, 1], X[:, 0])
     ang = (ang + math.pi) % (2 * math.pi) - math.pi
@@ -285,6 +420,8 @@ def ring_rotations(design: Design, X: np.ndarray, u: np.ndarray) -> list[float]:
     for j in range(design.layers + 1):
         sel = np.abs(X[:, 2] - j * p) < 0.08 * p
         out.append(float(np.mean(ang[sel])) if sel.any() else math.nan)
+    if half_turn:
+        out = [0.5 * (r - m) for r, m in zip(out, out[::-1], strict=True)]
     return out
 
 
@@ -317,7 +454,15 @@ def body(design: Design, settings: Settings, w: Wedge | None = None) -> Body:
     T = free_map(3 * len(X), plates.dofs(), w.ties)
     reach = max(1.0, 0.6 * design.c)
     return Body(
-        design, settings, w, X, hyper, T, plates, Gap(X, w.tets, w.cuts, w.z_mid, reach), amp
+        design,
+        settings,
+        w,
+        X,
+        hyper,
+        T,
+        plates,
+        Gap(X, w.tets, w.cuts, w.images, w.z_mid, reach, w.nodes),
+        amp,
     )
 
 
@@ -335,7 +480,7 @@ def _record(b: Body, st, delta: float, phi: float) -> dict:
         "stress_over_Y": n * st.dW_ddz / (area * Y),
         "torque_N_mm": n * st.dW_dtheta,
         "twist_rad": st.theta,
-        "ring_rotation_rad": ring_rotations(d, b.X, st.u.reshape(-1, 3)),
+        "ring_rotation_rad": ring_rotations(d, b.X, st.u.reshape(-1, 3), b.wedge.domain == "wedge"),
         "gap_mm": b.gap(x),
         "iterations": st.iterations,
         "residual": st.residual,

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..design import Design
-from ..fe.rheometer import RHEOMETER_VERSION, Settings, body, compress, moduli, twist
+from ..fe.rheometer import DOMAINS, RHEOMETER_VERSION, Settings, body, compress, moduli, twist
 
 PLATEAU_FROM = 1.3  # the plateau's slope is taken from delta = 1.3 delta_b ...
 PLATEAU_TO = 0.9  # ... to 0.9 of delta_c (or to the last strain reached)
@@ -37,8 +37,11 @@ EVEN_MARGIN = 0.02  # the even family lower than the odd by more than this is re
 
 
 def cache_key(design: Design, settings: Settings) -> str:
+    st = settings.to_dict()
+    if st["domain"] == "wedge" and st["seed"] == "odd":  # the keys made before these existed
+        del st["domain"], st["seed"]
     blob = json.dumps(
-        {"version": RHEOMETER_VERSION, "design": design.to_dict(), "settings": settings.to_dict()},
+        {"version": RHEOMETER_VERSION, "design": design.to_dict(), "settings": st},
         sort_keys=True,
         default=repr,
     )
@@ -400,13 +403,18 @@ def run(
         "delta_b_linear": meta["delta_b_linear"],
         "delta_b_linear_even": meta["delta_b_even"],
         "imperfection": {
-            "mode": "the linear tier's lowest twist mode odd about mid-height",
+            "mode": {
+                "odd": "the linear tier's lowest twist mode odd about mid-height",
+                "even": "the linear tier's lowest twist mode even about mid-height",
+                "both": "the sum of the linear tier's lowest twist modes odd and even about "
+                "mid-height (each of largest displacement 1, the sum rescaled)",
+            }[settings.seed],
             "fraction_of_thinnest_hinge": settings.imperfection,
             "amplitude_mm": meta["amplitude_mm"],
         },
         "mesh": {
             "level": settings.level,
-            "domain": "pi/n wedge, full height, half-turn symmetric (C2) cuts",
+            "domain": DOMAINS[settings.domain],
             "elements": meta["elements"],
             "dofs": meta["dofs"],
             "unknowns": meta["unknowns"],
@@ -419,13 +427,13 @@ def run(
     if headline["clamped"] is not None:
         data["compression_clamped"]["summary"] = headline["clamped"]
     even, odd = meta["delta_b_even"], meta["delta_b_linear"]
-    if even < (1.0 - EVEN_MARGIN) * odd:
+    if settings.domain == "wedge" and even < (1.0 - EVEN_MARGIN) * odd:
         # the domain's limit, said where it matters: the clamped curve past that strain
         headline["reasons"]["compression_clamped"] = (
             f"the linear tier's even twist family (rings turning most at mid-height, the "
             f"paper's clamped pattern) buckles at delta = {even:.4g}, below the odd family's "
             f"{odd:.4g} that this domain holds: past {even:.4g} the clamped curve (and the "
-            "torsions started from it) is not this part's"
+            "torsions started from it) is not this part's; --domain sector holds both"
         )
     data["reasons"] = {
         **headline["reasons"],
