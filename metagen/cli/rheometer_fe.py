@@ -168,7 +168,10 @@ def run_fe(
             (
                 "imperfection",
                 f"{settings.imperfection:g} x the thinnest hinge "
-                f"({data['imperfection']['amplitude_mm']:.4f} mm)",
+                f"({data['imperfection']['amplitude_mm']:.4f} mm) of "
+                + {"odd": "the odd twist mode", "even": "the even twist mode"}.get(
+                    settings.seed, "the odd and even twist modes"
+                ),
             ),
             (
                 "Y_eff / Y",

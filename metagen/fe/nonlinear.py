@@ -179,9 +179,13 @@ class Factor:
 
         self.kind = "PARDISO"
         _locate_mkl()
+        # MKL's defaults for a symmetric indefinite matrix (pypardiso leaves iparm[0] = 0, so
+        # every other iparm is MKL's own: METIS ordering, Bunch-Kaufman pivots within
+        # supernodes, perturbed at 1e-8 where too small). Scaling with weighted matching,
+        # which this once asked for without effect, factored a 45k tangent 1.5x slower here
+        # for the same residual (2.9e-12 against 3.4e-12); the residual decides convergence
+        # anyway, so a perturbed pivot costs iterations, not accuracy
         s = pypardiso.PyPardisoSolver(mtype=-2)
-        s.set_iparm(11, 1)  # scaling and weighted matching: stable pivots for indefinite K
-        s.set_iparm(13, 1)
         A = sp.triu(K, format="csr")
         A.sort_indices()
         try:
