@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
@@ -14,6 +15,7 @@ from typer.testing import CliRunner
 from metagen.cli import app
 from metagen.design import Design
 from metagen.fe.errors import FEError
+from metagen.fe.nonlinear import Congruence
 from metagen.fe.rheometer import Settings, _record, body, compress
 from metagen.rheometer import fe as R
 
@@ -43,6 +45,23 @@ def test_the_wedge_pairs_its_cut_faces_by_the_half_turn(small_body):
         assert np.allclose(w.mode[slave], R_ @ w.mode[master], atol=1e-9)
     assert abs(np.abs(w.mode).max() - 1.0) < 1e-12
     assert w.delta_b_linear > 0
+
+
+def test_the_reduced_tangent_is_t_transpose_k_t_to_round_off(small_body):
+    """The precomputed congruence (the wedge's ties, its self-tied axis nodes and the plates'
+    prescribed dofs) gives scipy's T^T K T, on two tangents of one pattern and on a matrix
+    of another pattern (which rebuilds the map)."""
+    b = small_body
+    C = Congruence(b.T)
+    rng = np.random.default_rng(3)
+    for scale in (1e-3, 2e-3):
+        K = b.hyper.tangent(scale * rng.standard_normal(3 * len(b.X)))
+        want = b.T.T @ K @ b.T
+        assert abs(C(K) - want).max() <= 1e-13 * abs(want).max()
+    n = K.shape[0]
+    ij = rng.integers(0, n, (2, 20000))
+    other = sp.csr_matrix((rng.standard_normal(20000), (ij[0], ij[1])), shape=(n, n))
+    assert abs(C(other) - b.T.T @ other @ b.T).max() <= 1e-14
 
 
 def test_the_contact_gap_closes_under_a_uniform_squeeze(small_body):

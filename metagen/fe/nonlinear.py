@@ -126,6 +126,61 @@ def free_map(ndof: int, prescribed: np.ndarray, ties=()) -> sp.csr_matrix:
     return sp.csr_matrix((vals, (rows, cols)), shape=(ndof, nq))
 
 
+class Congruence:
+    """T^T K T for every K of one sparsity pattern, as one sparse product with K's values.
+
+    Each entry K_rs contributes T_(r,q1) T_(s,q2) K_rs to (T^T K T)_(q1,q2); the map from K's
+    values to the product's is linear and fixed by the two patterns, so it is built once (a
+    matrix P, nnz(T^T K T) x nnz(K)) and each new tangent costs P @ K.data: 0.02 s for a
+    wedge's 5 M entries where scipy's two general products took 0.2-0.4 s. A K of another
+    pattern rebuilds the map."""
+
+    def __init__(self, T: sp.csr_matrix):
+        self.T = sp.csr_matrix(T)
+        self._key = None
+
+    def __call__(self, K: sp.csr_matrix) -> sp.csr_matrix:
+        K = sp.csr_matrix(K)
+        if not self._same(K):
+            self._build(K)
+        return sp.csr_matrix(
+            (self._P @ K.data, self._indices, self._indptr), shape=(self.T.shape[1],) * 2
+        )
+
+    def _same(self, K) -> bool:
+        k = self._key
+        return (
+            k is not None
+            and k[0].shape == K.indptr.shape
+            and k[1].shape == K.indices.shape
+            and np.array_equal(k[0], K.indptr)
+            and np.array_equal(k[1], K.indices)
+        )
+
+    @staticmethod
+    def _expand(T, rows):
+        """For each entry of ``rows``, every (column, value) of T's row there: (which entry,
+        column, value)."""
+        n = np.diff(T.indptr)[rows]
+        which = np.repeat(np.arange(len(rows)), n)
+        offset = np.arange(len(which)) - np.repeat(np.cumsum(n) - n, n)
+        pos = T.indptr[rows][which] + offset
+        return which, T.indices[pos], T.data[pos]
+
+    def _build(self, K) -> None:
+        T, nq = self.T, self.T.shape[1]
+        r = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
+        e1, q1, c1 = self._expand(T, r)
+        i2, q2, c2 = self._expand(T, K.indices[e1])
+        e = e1[i2]
+        key = q1[i2].astype(np.int64) * nq + q2
+        uniq, slot = np.unique(key, return_inverse=True)
+        self._P = sp.csr_matrix((c1[i2] * c2, (slot, e)), shape=(len(uniq), K.nnz))
+        self._indices = (uniq % nq).astype(np.int32)
+        self._indptr = np.concatenate([[0], np.cumsum(np.bincount(uniq // nq, minlength=nq))])
+        self._key = (K.indptr.copy(), K.indices.copy())
+
+
 @dataclass
 class State:
     """A converged equilibrium: the displacement, the plates' controls, the reactions."""
@@ -255,6 +310,7 @@ class Problem:
     stats: dict = field(
         default_factory=lambda: {"factorizations": 0, "iterations": 0, "modified": 0}
     )
+    _congruence: Congruence | None = field(default=None, repr=False)
     trace: list | None = None  # where given, every iteration's (dz, residual, fresh, step)
 
     @property
@@ -544,7 +600,9 @@ class Problem:
 
     def _factor(self, K, dz, theta, f) -> Factor:
         T = self.T
-        Kr = T.T @ K @ T
+        if self._congruence is None:
+            self._congruence = Congruence(T)
+        Kr = self._congruence(K)
         if self.free_rotation:
             t1 = self.plates.motion(dz, theta, 1)
             t2 = self.plates.motion(dz, theta, 2)
