@@ -9,7 +9,10 @@ each cut's radial line at mid-height (a C2 axis of the part): u(C x) = C u(x). O
 that pairs the point at height z with the one at 2 z_mid - z, which the mirrored mesh holds
 node for node; nodes on the axis itself move only radially. The same half-turn carries the
 top plate to the bottom one, so the plates approach and turn symmetrically (each by half).
-The wedge is 1 / (2 n) of the part; forces and torques are multiplied back.
+The wedge is 1 / (2 n) of the part; forces and torques are multiplied back. The sector
+(``Settings.domain = "sector"``) is one pore pitch over the full height, 1 / n of the part, its
+two pore-plane cuts tied by the turn through 2 pi / n: it holds the twist family even about
+mid-height too, which the wedge cannot.
 
 **Imperfection.** The linear tier's lowest buckling mode of that symmetry class (the twist
 family odd about mid-height, on the same mesh), scaled to ``imperfection`` x the thinnest
@@ -43,9 +46,9 @@ from .nonlinear import CUT, GROW, MAX_ITER, Plates, Problem, Step, follow, free_
 from .results import LEVELS
 from .solve import ANTI, MIRROR, Conditions, Constrained, Frames, buckling, compression
 
-RHEOMETER_VERSION = (
-    3  # 2: the imperfection's sign fixed; 3: the wedge's ring rotations over a period
-)
+# 2: the imperfection's sign fixed; 3: the wedge's ring rotations over a period, the contact
+# gap without the cuts' own faces
+RHEOMETER_VERSION = 3
 TORSION_DELTAS = (0.005, 0.03, 0.06, 0.10)
 TORSION_PHIS = (0.025, 0.05, 0.075, 0.1)  # rad, the torsion's recorded angles
 _FLIP = [0, 2, 1, 3, 6, 5, 4, 7, 9, 8]  # a tet's nodes reordered after a reflection
@@ -54,6 +57,7 @@ DOMAINS = {
     "sector": "2 pi/n sector, full height, cyclic cuts (both twist families)",
 }
 SEEDS = ("odd", "even", "both")
+_MZ = np.diag([1.0, 1.0, -1.0])  # the mirror at mid-height (about z_mid)
 
 
 @dataclass(frozen=True)
@@ -126,7 +130,7 @@ class Wedge:
     cuts: dict  # key -> angle
     # how the part continues across the cuts, for the gap: (angle of the cut whose nearby
     # nodes are imaged, Q) with the image Q (x - c) + c, c on the axis at mid-height
-    images: list = None
+    images: list | None = None
     domain: str = "wedge"
 
 
@@ -147,9 +151,6 @@ def _mirror(mesh: FEMesh):
     on_mid = np.zeros(mesh.n_nodes, bool)
     on_mid[mesh.groups["zmid"]] = True
     return _reflect(mesh.nodes, mesh.tets, on_mid, _MZ, np.array([0.0, 0.0, mesh.z_mid]))
-
-
-_MZ = np.diag([1.0, 1.0, -1.0])
 
 
 def _unit(mode: np.ndarray) -> np.ndarray:
@@ -316,7 +317,8 @@ class Gap:
     Wall nodes: the boundary faces whose normals are neither radial (the bore and the outer
     surface) nor axial (the plates), off the cut planes. A pair of wall nodes faces each other
     when their outward normals point at each other (n_i . n_j < -0.3, each toward the other);
-    the wall nodes near a cut are paired with the half-turn images of those across it too. The
+    the wall nodes near a cut are paired with the images of those across it too (the wedge's
+    half-turn, the sector's turn by 2 pi / n; the cuts' own faces are no walls). The
     signed gap of a pair is their separation along the reference direction between them."""
 
     def __init__(
