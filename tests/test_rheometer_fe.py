@@ -122,6 +122,11 @@ def test_the_sector_and_the_wedge_agree_where_the_state_keeps_the_half_turn(both
 
 
 def test_the_wedge_refuses_the_even_family_by_name(tmp_path):
+    from metagen.cli.predict import Family, FEDomain
+    from metagen.fe.rheometer import DOMAINS, SEEDS
+
+    # the CLI's choices are the mechanics' own
+    assert {m.value for m in FEDomain} == set(DOMAINS) and {m.value for m in Family} == set(SEEDS)
     with pytest.raises(FEError, match="even"):
         Settings(seed="even")
     res = runner.invoke(

@@ -131,9 +131,9 @@ class Congruence:
 
     Each entry K_rs contributes T_(r,q1) T_(s,q2) K_rs to (T^T K T)_(q1,q2); the map from K's
     values to the product's is linear and fixed by the two patterns, so it is built once (a
-    matrix P, nnz(T^T K T) x nnz(K)) and each new tangent costs P @ K.data: 0.02 s for a
-    wedge's 5 M entries where scipy's two general products took 0.2-0.4 s. A K of another
-    pattern rebuilds the map."""
+    matrix P, nnz(T^T K T) x nnz(K)) and each new tangent costs P @ K.data: 0.02 s on a
+    one-layer wedge (2.2 M entries in the product) where scipy's two general products took
+    0.24 s, 0.03 s against 0.69 s on its sector. A K of another pattern rebuilds the map."""
 
     def __init__(self, T: sp.csr_matrix):
         self.T = sp.csr_matrix(T)

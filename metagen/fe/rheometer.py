@@ -42,7 +42,18 @@ from .errors import FEError, FESolveError
 from .geometry import REDUCED, FEMesh, MeshSize, mesh_design
 from .hyper import Hyperelastic
 from .material import RESIN, Material
-from .nonlinear import CUT, GROW, MAX_ITER, Plates, Problem, Step, follow, free_map, stability_note
+from .nonlinear import (
+    CUT,
+    GROW,
+    MAX_ITER,
+    Congruence,
+    Plates,
+    Problem,
+    Step,
+    follow,
+    free_map,
+    stability_note,
+)
 from .results import LEVELS
 from .solve import ANTI, MIRROR, Conditions, Constrained, Frames, buckling, compression
 
@@ -441,9 +452,19 @@ class Body:
     plates: Plates
     gap: Gap
     amplitude_mm: float
+    congruence: Congruence | None = None  # T^T K T's map, one for every problem of the body
 
     def problem(self, free_rotation: bool = False) -> Problem:
-        return Problem(self.hyper, self.T, self.plates, self.wedge.top, free_rotation)
+        if self.congruence is None:
+            self.congruence = Congruence(self.T)
+        return Problem(
+            self.hyper,
+            self.T,
+            self.plates,
+            self.wedge.top,
+            free_rotation,
+            _congruence=self.congruence,
+        )
 
 
 def body(design: Design, settings: Settings, w: Wedge | None = None) -> Body:
