@@ -165,6 +165,7 @@ def summary(cal, cached: bool) -> dict:
             "size_mm": list(res.mesh.size_mm),
             "algorithm_3d": res.mesh.algorithm_3d,
             "wall_size_repair": res.mesh.wall_size_repair,
+            "wall_surfaces": res.mesh.wall_surfaces,
         },
         "Yeff_over_Y": res.Yeff_over_Y,
         "Gs0_over_Y": res.Gs0_over_Y,

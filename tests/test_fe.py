@@ -205,35 +205,85 @@ def test_a_failing_3d_mesher_falls_back_to_the_next_algorithm(monkeypatch):
     real = fe_geometry._mesh_limited
     tried = []
 
-    def hxt_fails(design, domain, size, carve, algorithm_3d, limit=None):
+    def hxt_fails(design, domain, size, carve, algorithm_3d, limit=None, walls="one"):
         tried.append(algorithm_3d)
         if algorithm_3d == 10:  # what gmsh raised on a valid design
             raise fe_geometry._MesherFailed("HXT 3D mesh failed")
-        return real(design, domain, size, carve, algorithm_3d)  # a fresh session, for real
+        return real(design, domain, size, carve, algorithm_3d, walls=walls)  # for real
 
     monkeypatch.setattr(fe_geometry, "_mesh_limited", hxt_fails)
     mesh = mesh_design(Design(layers=1), REDUCED, CI_SIZE)
-    assert tried == [10, 1] and mesh.info["algorithm_3d"] == "Delaunay"
+    assert tried == [10, 10, 1] and mesh.info["algorithm_3d"] == "Delaunay"
     assert "HXT 3D mesh failed" in mesh.info["attempts_failed"][0]
     assert len(mesh.tets) > 0 and mesh.info["wall_size_repair"] == 1.0
+    assert mesh.info["wall_surfaces"] == "one"
+
+
+def test_where_the_periodic_wall_fails_the_wall_in_eighths_meshes_the_same_solid(monkeypatch):
+    """A flower-shaped pore's one periodic wall surface defeats gmsh's surface mesher (17 of
+    the sweep's 255 designs, every attempt); the same solid with its wall split at the
+    contour's mirror lines meshes. Forced here on a design both mesh: the same volume, and
+    the same stiffness to the mesh's own noise."""
+    one = mesh_design(Design(layers=1), REDUCED, CI_SIZE)
+    real = fe_geometry._mesh_limited
+    tried = []
+
+    def periodic_fails(design, domain, size, carve, algorithm_3d, limit=None, walls="one"):
+        tried.append(walls)
+        if walls == "one":
+            raise fe_geometry._MesherFailed("Impossible to mesh periodic surface 6")
+        return real(design, domain, size, carve, algorithm_3d, walls=walls)
+
+    monkeypatch.setattr(fe_geometry, "_mesh_limited", periodic_fails)
+    eighths = mesh_design(Design(layers=1), REDUCED, CI_SIZE)
+    assert tried == ["one", "eighths"]
+    assert eighths.info["wall_surfaces"] == "eighths"
+    assert eighths.info["algorithm_3d"] == "HXT" and eighths.info["wall_size_repair"] == 1.0
+    assert "Impossible to mesh periodic surface" in eighths.info["attempts_failed"][0]
+
+    def volume_and_stiffness(m):  # the strain energy of a unit clamped compression
+        asm = Assembler(m.nodes, m.tets)
+        K = asm.stiffness(RESIN)
+        u = Constrained(Frames(m, K), compression(1.0)).solve()
+        return asm.volume, float(u @ (K @ u))
+
+    (v1, e1), (v8, e8) = volume_and_stiffness(one), volume_and_stiffness(eighths)
+    exact = Design(layers=1).volume_exact / REDUCED.copies(Design(layers=1))
+    for v in (v1, v8):  # the solid itself, to the mesh's error (curved P2: -0.11 %, -0.07 %)
+        assert v == pytest.approx(exact, rel=2e-3)
+    assert e8 == pytest.approx(e1, rel=0.02)
+
+
+def test_the_contours_eighths_meet_at_its_mirror_lines():
+    xy = fe_geometry._contour_samples(Design(a=-0.08, b=0.38, c=3.8))
+    pieces = fe_geometry._pieces(xy)
+    assert len(pieces) == 8
+    assert [p[0] for p in pieces[1:]] == [p[-1] for p in pieces[:-1]]  # closed, in order
+    assert pieces[0][0] == 0 and pieces[-1][-1] == len(xy)  # the last closes on the first
+    u = np.arctan2(xy[[p[0] for p in pieces], 1], xy[[p[0] for p in pieces], 0])
+    assert np.allclose(np.mod(u, 2 * math.pi), np.arange(8) * math.pi / 4, atol=1e-12)
 
 
 def test_when_every_3d_mesher_fails_the_error_names_each(monkeypatch):
     seen = []
 
-    def fails(design, domain, size, carve, algorithm_3d, limit=None):
-        seen.append((size.curvature, algorithm_3d))
+    def fails(design, domain, size, carve, algorithm_3d, limit=None, walls="one"):
+        seen.append((size.curvature, algorithm_3d, walls))
         raise fe_geometry._MesherFailed(f"failed with {algorithm_3d}")
 
     monkeypatch.setattr(fe_geometry, "_mesh_limited", fails)  # every attempt, without gmsh
     with pytest.raises(MeshingError) as err:
         mesh_design(Design(layers=1), REDUCED, CI_SIZE)
     assert len(seen) == len(fe_geometry.ATTEMPTS)
-    assert seen[-1][0] == pytest.approx(CI_SIZE.curvature * 0.5)  # finer walls, not coarser
+    sizes = [c for c, _code, _w in seen]  # the walls get finer, never coarser
+    assert sizes[0] == pytest.approx(CI_SIZE.curvature) and sizes == sorted(sizes)[::-1]
+    assert seen[-1] == (pytest.approx(CI_SIZE.curvature * 0.35), 10, "eighths")
     for attempt in (
         "HXT with the walls' size x1",
-        "Delaunay with",
-        "HXT with the walls' size x0.5",
+        "Delaunay with the walls' size x1",
+        "HXT with the walls in eighths, size x1",
+        "Delaunay with the walls in eighths, size x1",
+        "HXT with the walls in eighths, size x0.35",
     ):
         assert attempt in str(err.value)
 
@@ -252,9 +302,10 @@ def test_a_mesher_that_runs_on_is_stopped_and_the_next_attempt_tried(monkeypatch
     with pytest.raises(MeshingError) as err:
         mesh_design(Design(layers=1), REDUCED, CI_SIZE)
     assert time.perf_counter() - t0 < 10.0
-    # HXT and Delaunay are each given the time; the finer-wall attempts would take longer
-    assert str(err.value).count("did not finish within 0.3 s") == 2
-    assert str(err.value).count("not tried (timed out)") == len(fe_geometry.ATTEMPTS) - 2
+    # HXT and Delaunay on each representation of the walls are each given the time; the
+    # finer-wall attempts would take longer
+    assert str(err.value).count("did not finish within 0.3 s") == 4
+    assert str(err.value).count("not tried (timed out)") == len(fe_geometry.ATTEMPTS) - 4
 
 
 def test_the_mesh_time_limit_grows_with_the_work():

@@ -34,6 +34,7 @@ def calibration_dict(cal, cached: bool, spring_delta_b) -> dict:
             "size_mm": list(res.mesh.size_mm),
             "algorithm_3d": res.mesh.algorithm_3d,
             "wall_size_repair": res.mesh.wall_size_repair,
+            "wall_surfaces": res.mesh.wall_surfaces,
         },
         "convergence": cal.convergence,
         "contact_error": cal.contact_error,
@@ -110,10 +111,12 @@ def calibrate(
                 f"dofs, element size {out['mesh']['size_mm'][0]:.2g}.."
                 f"{out['mesh']['size_mm'][1]:.2g} mm"
                 + (
-                    f" (gmsh {out['mesh']['algorithm_3d']}, the walls' size x"
-                    f"{out['mesh']['wall_size_repair']:g} where the first mesh failed)"
+                    f" (gmsh {out['mesh']['algorithm_3d']}, the walls"
+                    + (" in eighths," if out["mesh"]["wall_surfaces"] == "eighths" else "'")
+                    + f" size x{out['mesh']['wall_size_repair']:g} where the first mesh failed)"
                     if out["mesh"]["wall_size_repair"] != 1.0
                     or out["mesh"]["algorithm_3d"] != "HXT"
+                    or out["mesh"]["wall_surfaces"] != "one"
                     else ""
                 )
                 + (", from the cache" if cached else f", {out['seconds']:.1f} s"),

@@ -266,6 +266,7 @@ def analyze(
             volume_error=float(vol_err),
             algorithm_3d=str(mesh.info.get("algorithm_3d", "HXT")),
             wall_size_repair=float(mesh.info.get("wall_size_repair", 1.0)),
+            wall_surfaces=str(mesh.info.get("wall_surfaces", "one")),
         ),
         seconds=secs,
         peak_memory_mb=_peak_mb(),

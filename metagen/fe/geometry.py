@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -289,23 +290,44 @@ def _overlaps(design: Design, domain: Domain, phi: float, half: float) -> bool:
     return phi + half > a0 and phi - half < a1
 
 
-def _void_solid(occ, design: Design, xy: np.ndarray, phi: float, z: float) -> int:
+WALLS = ("one", "eighths")  # the void's wall: one periodic spline surface, or eight patches
+
+
+def _pieces(xy: np.ndarray) -> list[list[int]]:
+    """Sample indices of the contour's eighths, each closed by the next one's first point:
+    the pieces between the mirror lines u = k pi/4 (every sample set of
+    :func:`~metagen.part.contour.sample_contour` has a vertex on each)."""
+    u = np.mod(np.arctan2(xy[:, 1], xy[:, 0]), 2.0 * math.pi)
+    k = u / (math.pi / 4.0)
+    cuts = np.flatnonzero(np.abs(k - np.round(k)) < 1e-9)
+    n = len(xy)
+    return [list(range(i, j + 1)) for i, j in zip(cuts, [*cuts[1:], n], strict=True)]
+
+
+def _void_solid(occ, design: Design, xy: np.ndarray, phi: float, z: float, walls="one") -> int:
+    """The void of the pore at ``phi``, ``z``: the ruled solid between its contour's outer
+    and inner images. Its wall is one periodic spline surface (``walls = "one"``), or eight
+    patches split at the contour's mirror lines (``"eighths"``), where gmsh's surface mesher
+    cannot mesh the periodic one (a flower-shaped pore's: see :data:`ATTEMPTS`)."""
     lam_out, lam_in = _lams(design, xy)
-    wires = []
+    n, wires = len(xy), []
     for lam in (lam_out, lam_in):
         P = _void_points(design, xy, np.array(lam), phi, z)
         tags = [occ.addPoint(*p) for p in P]
-        curve = occ.addSpline(tags + [tags[0]])
-        wires.append(occ.addCurveLoop([curve]))
+        if walls == "one":
+            curves = [occ.addSpline(tags + [tags[0]])]
+        else:
+            curves = [occ.addSpline([tags[i % n] for i in piece]) for piece in _pieces(xy)]
+        wires.append(occ.addCurveLoop(curves))
     vol = occ.addThruSections(wires, makeSolid=True, makeRuled=True)
     return [t for d, t in vol if d == 3][0]
 
 
 def _build_solid(
-    gmsh, design: Design, domain: Domain, carve: bool = True
+    gmsh, design: Design, domain: Domain, carve: bool = True, walls: str = "one"
 ) -> tuple[int, float, float, float]:
-    """The domain's solid (the plain tube when not ``carve``); returns (volume tag, z_lo,
-    z_top, z_mid)."""
+    """The domain's solid (the plain tube when not ``carve``; the voids' walls as
+    ``walls``, see :func:`_void_solid`); returns (volume tag, z_lo, z_top, z_mid)."""
     occ = gmsh.model.occ
     p = design.pitch_z
     lat_lo, lat_hi = -0.5 * p, design.lattice_height - 0.5 * p
@@ -321,7 +343,7 @@ def _build_solid(
     for phi, z, _j in _pores_near(design, domain) if carve else []:
         if z + reach < z_lo or z - reach > lat_hi or not _overlaps(design, domain, phi, half):
             continue  # a void the domain does not reach costs the boolean time
-        voids.append((3, _void_solid(occ, design, xy, phi, z)))
+        voids.append((3, _void_solid(occ, design, xy, phi, z, walls)))
     if voids:
         carved, _ = occ.cut([(3, lattice)], voids)
         parts = [d for d in carved if d[0] == 3]
@@ -394,21 +416,35 @@ def _session():
             gmsh.finalize()
 
 
-# Where gmsh fails on a valid design, its surface mesh is at fault: at a deep notch (b = 0.36
-# with a = -0.18, say) a wall's facets cut through the segments of the wall facing it, and
-# it stops with "a segment and a facet intersect" (HXT says "HXT 3D mesh failed"). Each
-# attempt below then runs in a fresh session (a model whose 3D mesh failed once meshes to
-# nothing afterwards): gmsh's Delaunay, which recovers the boundary its own way, then HXT with
-# the walls' size per radius of curvature scaled down (finer only, so no accuracy is given
-# up). For that design the default mesh failed as first built and meshed at 0.85.
+# Where gmsh fails on a valid design, its surface mesh of the pore walls is at fault:
+# - at a deep notch (b = 0.36 with a = -0.18, say) a wall's facets cut through the segments
+#   of the wall facing it: "a segment and a facet intersect" (HXT: "HXT 3D mesh failed");
+# - on flower-shaped pores (b 0.35 to 0.42) the surface mesher stalls on the wall's one
+#   periodic spline surface, or says "Impossible to mesh periodic surface" (17 of the 255
+#   designs of the sweep over the search domain failed every attempt on that surface).
+# Each attempt below runs in a fresh session (a model whose 3D mesh failed once meshes to
+# nothing afterwards). The wall split into eight patches at the contour's mirror lines
+# (:func:`_void_solid`) meshed the notch design and 13 of the 17 at their first size, three
+# at 0.6-0.85 and the last at 0.35 (a = -0.015, b = 0.404: its teeth end in tips 7 um in
+# radius), so it comes second; gmsh's Delaunay, which recovers the boundary its own way,
+# then the walls' size per radius of curvature scaled down (finer only, so no accuracy is
+# given up). A design that meshes at the first attempt meshes exactly as before.
 ATTEMPTS = (
-    (1.0, 10, "HXT"),
-    (1.0, 1, "Delaunay"),
-    (0.85, 10, "HXT"),
-    (0.7, 10, "HXT"),
-    (0.6, 10, "HXT"),
-    (0.5, 10, "HXT"),
-)  # (wall size factor, Algorithm3D, name)
+    (1.0, 10, "HXT", "one"),
+    (1.0, 10, "HXT", "eighths"),
+    (1.0, 1, "Delaunay", "one"),
+    (1.0, 1, "Delaunay", "eighths"),
+    *((f, 10, "HXT", "eighths") for f in (0.85, 0.7, 0.6, 0.5, 0.42, 0.35)),
+)  # (wall size factor, Algorithm3D, name, walls), in order
+
+
+def _attempt(name: str, factor: float, walls: str) -> str:
+    """An attempt's name in reports: "HXT with the walls' size x0.85", "... in eighths"."""
+    return (
+        f"{name} with the walls"
+        + (" in eighths, size" if walls == "eighths" else "' size")
+        + (f" x{factor:g}")
+    )
 
 
 class _MesherFailed(MeshingError):
@@ -426,12 +462,12 @@ def _generate(gmsh, size: MeshSize, algorithm_3d: int = 10) -> None:
         raise _MesherFailed(str(exc)) from exc
 
 
-def _mesh_once(design, domain, size: MeshSize, carve: bool, algorithm_3d: int):
+def _mesh_once(design, domain, size: MeshSize, carve: bool, algorithm_3d: int, walls="one"):
     """One gmsh session: the solid, its boundary groups, the size field, the mesh.
     Returns (raw mesh, planes, z_top, z_mid)."""
     with _session() as gmsh:
         try:
-            vol, z_lo, z_top, z_mid = _build_solid(gmsh, design, domain, carve)
+            vol, z_lo, z_top, z_mid = _build_solid(gmsh, design, domain, carve, walls)
         except MeshingError:
             raise
         except Exception as exc:
@@ -465,16 +501,27 @@ def mesh_time_limit(design, size: MeshSize) -> float:
     return MESH_TIME_LIMIT_S * max(1.0, design.layers / 4.0) * max(1.0, finer)
 
 
-def _mesh_limited(design, domain, size, carve, algorithm_3d, limit=None):
+def _quiet(fn):
+    """``fn()`` with this process's stdout and stderr on the null device (call it in a
+    forked child only): gmsh's 3D meshers print their failures ("Found two overlapping
+    facets", "PLC Error: ...") straight to the C streams, whatever General.Terminal says.
+    The reason reaches the user in the exception, once, as part of the attempt's report."""
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)
+    os.dup2(null, 2)
+    return fn()
+
+
+def _mesh_limited(design, domain, size, carve, algorithm_3d, limit=None, walls="one"):
     """:func:`_mesh_once` in a forked child (:class:`~metagen.fe.forked.Forked`), killed
     after ``limit`` seconds (:func:`mesh_time_limit`): :class:`_MesherFailed` then, as for
     a failed attempt."""
     from .forked import Forked
 
     limit = mesh_time_limit(design, size) if limit is None else limit
-    status, payload = Forked(lambda: _mesh_once(design, domain, size, carve, algorithm_3d)).result(
-        limit
-    )
+    status, payload = Forked(
+        lambda: _quiet(lambda: _mesh_once(design, domain, size, carve, algorithm_3d, walls))
+    ).result(limit)
     if status == "ok":
         return payload
     if status == "timeout":
@@ -546,17 +593,23 @@ def mesh_design(
         # hinges thinner than the level's floor still get `across` elements
         size = replace(size, h_min=min(size.h_min, thin / size.across))
     t0 = time.perf_counter()
-    failures, timed_out = [], False
-    for factor, code, name in ATTEMPTS if carve else ATTEMPTS[:2]:
-        if timed_out and factor < 1.0:  # finer walls only take longer: not worth the wait
-            failures.append(f"{name} with the walls' size x{factor:g}: not tried (timed out)")
+    failures, timed_out = [], set()  # the wall representations whose mesher ran on
+    # a plain tube has no voids: only the 3D algorithms to try
+    tries = ATTEMPTS if carve else [t for t in ATTEMPTS if t[0] == 1.0 and t[3] == "one"]
+    for factor, code, name, walls in tries:
+        label = _attempt(name, factor, walls)
+        if walls in timed_out and factor < 1.0:  # finer walls only take longer
+            failures.append(f"{label}: not tried (timed out)")
             continue
         trial = replace(size, curvature=size.curvature * factor)
         try:
-            raw, planes, z_top, z_mid = _mesh_limited(design, domain, trial, carve, code)
+            raw, planes, z_top, z_mid = _mesh_limited(
+                design, domain, trial, carve, code, walls=walls
+            )
         except _MesherFailed as exc:
-            timed_out |= "did not finish within" in str(exc)
-            failures.append(f"{name} with the walls' size x{factor:g}: {exc}")
+            if "did not finish within" in str(exc):
+                timed_out.add(walls)
+            failures.append(f"{label}: {exc}")
             continue
         size, algorithm = trial, name
         break
@@ -565,7 +618,7 @@ def mesh_design(
     nodes, tets, groups, info = _finish(
         raw, what, _walls(design, domain, carve) if curved else None
     )
-    info.update(algorithm_3d=algorithm, wall_size_repair=factor)
+    info.update(algorithm_3d=algorithm, wall_size_repair=factor, wall_surfaces=walls)
     info["attempts_failed"] = failures
     return FEMesh(
         nodes,

@@ -45,6 +45,7 @@ class MeshStats:
     volume_error: float  # (mesh volume x copies - exact) / exact
     algorithm_3d: str = "HXT"  # gmsh's 3D algorithm that meshed it (geometry.ATTEMPTS)
     wall_size_repair: float = 1.0  # the walls' size scaled by this to mesh (geometry.ATTEMPTS)
+    wall_surfaces: str = "one"  # the voids' walls as one spline surface or in eighths (ATTEMPTS)
 
 
 @dataclass(frozen=True)

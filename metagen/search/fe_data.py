@@ -51,6 +51,7 @@ COLUMNS = (
     "fe_arm_radius_mm",
     "fe_contact_error",
     "fe_error",
+    "fe_wall_surfaces",  # last: added after the first sweep (geometry.ATTEMPTS)
 )
 
 
@@ -151,6 +152,7 @@ def calibrate_point(payload: dict) -> list[dict]:
         fe_seconds=res.seconds["total"],
         fe_algorithm_3d=res.mesh.algorithm_3d,
         fe_wall_size_repair=res.mesh.wall_size_repair,
+        fe_wall_surfaces=res.mesh.wall_surfaces,
         fe_volume_error=res.mesh.volume_error,
         fe_contact_error=cal.contact_error,
     )

@@ -107,7 +107,13 @@ def _nll(theta: np.ndarray, X: np.ndarray, r: np.ndarray) -> float:
     return float(0.5 * a @ a + np.log(np.diag(L)).sum() + 0.5 * len(r) * math.log(2 * math.pi))
 
 
-def fit_process(name: str, X: np.ndarray, y: np.ndarray, starts: int = 4, seed: int = 0):
+# Starts of the likelihood's search: with 4, theta_c's fit on the sweep with the flower
+# designs meshed stopped in a local optimum (negative log-likelihood 103.3, noise 0.62: the
+# contact tilt taken for noise); 16 found 97.04 (noise 1e-4), as 32 did.
+STARTS = 16
+
+
+def fit_process(name: str, X: np.ndarray, y: np.ndarray, starts: int = STARTS, seed: int = 0):
     """One constant's process (see the module docstring)."""
     from scipy.optimize import minimize
 
