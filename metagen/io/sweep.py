@@ -298,12 +298,16 @@ def _cluster(engine, scheduler, client, n_workers, processes, n_tasks):
 
 
 def _quiet_worker() -> None:
-    """In a local worker process: no KeyboardInterrupt of its own, errors-only logging."""
+    """In a local worker process: no KeyboardInterrupt of its own, and no log of its own.
+    A task's failure reaches the caller as its future's exception; what a worker logs
+    besides is about its link to the scheduler (a heartbeat that found the stream closed
+    while the cluster shut down, logged as an ERROR with a traceback: seen on 2026-12-17 in
+    `metagen bench design --verify`), no news to the user."""
     import logging
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    logging.getLogger("distributed").setLevel(logging.ERROR)
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
 
 
 @contextlib.contextmanager
