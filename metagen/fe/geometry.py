@@ -309,6 +309,8 @@ def _void_solid(occ, design: Design, xy: np.ndarray, phi: float, z: float, walls
     and inner images. Its wall is one periodic spline surface (``walls = "one"``), or eight
     patches split at the contour's mirror lines (``"eighths"``), where gmsh's surface mesher
     cannot mesh the periodic one (a flower-shaped pore's: see :data:`ATTEMPTS`)."""
+    if walls not in WALLS:
+        raise ValueError(f"walls must be one of {WALLS}, not {walls!r}")
     lam_out, lam_in = _lams(design, xy)
     n, wires = len(xy), []
     for lam in (lam_out, lam_in):
@@ -440,11 +442,8 @@ ATTEMPTS = (
 
 def _attempt(name: str, factor: float, walls: str) -> str:
     """An attempt's name in reports: "HXT with the walls' size x0.85", "... in eighths"."""
-    return (
-        f"{name} with the walls"
-        + (" in eighths, size" if walls == "eighths" else "' size")
-        + (f" x{factor:g}")
-    )
+    where = " in eighths, size" if walls == "eighths" else "' size"
+    return f"{name} with the walls{where} x{factor:g}"
 
 
 class _MesherFailed(MeshingError):
