@@ -352,3 +352,24 @@ def test_nothing_is_cached_when_the_calibration_fails(tmp_path):
     with pytest.raises(MeshingError):
         cached_calibrate(dataclasses.replace(d, c=d._c_max() - 1e-4), tmp_path, "coarse")
     assert not list(tmp_path.iterdir())
+
+
+def test_what_gmsh_prints_in_the_meshing_child_stays_off_the_console(capfd):
+    """gmsh's 3D meshers write their failures ("Found two overlapping facets") straight to
+    the C streams; in the forked child that meshes they go to the null device."""
+    import os
+
+    from metagen.fe.forked import Forked
+
+    def noisy():
+        os.write(1, b"Found two overlapping facets.\n")
+        os.write(2, b"PLC Error:  A segment and a facet intersect\n")
+        return 7
+
+    assert Forked(lambda: fe_geometry._quiet(noisy)).result(30) == ("ok", 7)
+    out, err = capfd.readouterr()
+    assert "overlapping" not in out and "PLC" not in err
+    # the same without it does reach the console: the check above can fail
+    assert Forked(noisy).result(30) == ("ok", 7)
+    out, err = capfd.readouterr()
+    assert "overlapping" in out and "PLC" in err
