@@ -8,6 +8,14 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, os.path.dirname(__file__))
+# one BLAS / MKL thread a core: xdist's workers each ran a pool as large as the machine, so
+# on 2 cores the FE tests' factorisations fought for them (the suite 274 s against 154 s,
+# measured back to back). Set before numpy loads; a value the caller set is kept.
+_workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if _workers > 1:
+    _threads = str(max(1, (os.cpu_count() or 1) // _workers))
+    for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ.setdefault(_name, _threads)
 # the tests never read or fill the user's own FE cache; the xdist workers of one run share
 # one (its entries are written atomically), so an FE calibration runs once a run
 _run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
