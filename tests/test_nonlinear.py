@@ -3,6 +3,7 @@ Poynting effect of a bulk tube (Rivlin), the elastica past buckling, the solver'
 tracking."""
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from scipy.special import ellipe, ellipk
 
 from metagen.fe.blocks import box, tube
 from metagen.fe.elasticity import Assembler
+from metagen.fe.errors import FESolveError
 from metagen.fe.hyper import Hyperelastic, skfem_tangent
 from metagen.fe.material import RESIN, Material
 from metagen.fe.nonlinear import Plates, Problem, factor, follow, free_map
@@ -202,8 +204,9 @@ def test_arc_length_follows_the_elastica_and_stays_on_its_plane():
     """The torque-free arc length (the rheometer's path past the onset) on the imperfect
     clamped column, its top free to turn about the axis: from two strain-controlled states
     past the buckling, arc steps of 0.05 % of L in (dz, theta) along the buckled branch.
-    Every state is converged and lies on the plane normal to its secant through its
-    predictor; the last one's force is the elastica's at its shortening within 2 %."""
+    Every state is converged and lies on the plane through its predictor normal to the
+    predictor's direction (the secant's or the tangent's, whichever starts nearer
+    equilibrium); the last one's force is the elastica's at its shortening within 2 %."""
     pr0, t, w, L = _column(0.005)
     g = {"top": pr0.top}
     X = pr0.plates.nodes
@@ -223,11 +226,16 @@ def test_arc_length_follows_the_elastica_and_stays_on_its_plane():
     radius = 1.0
     while prev.dz < 0.012 * L:
         sec = np.array([prev.dz - prev.before.dz, radius * (prev.theta - prev.before.theta)])
-        tdir = sec / np.linalg.norm(sec)
-        ds = 0.0005 * L
+        norm, ds = np.linalg.norm(sec), 0.0005 * L
+        tdir, _q, dz0, theta0 = pr._arc_predict(
+            prev, prev.before, sec / norm, ds / norm, ds, radius
+        )
+        assert tdir @ sec > 0 and np.hypot(dz0 - prev.dz, radius * (theta0 - prev.theta)) == (
+            pytest.approx(ds)
+        )
         st = pr.solve_arc(prev, prev.before, ds, radius)
         assert st.residual < 1e-5
-        off = np.array([st.dz - prev.dz, radius * (st.theta - prev.theta)]) - ds * tdir
+        off = np.array([st.dz - dz0, radius * (st.theta - theta0)])
         assert abs(off @ tdir) < 1e-9 * L  # on the plane through the predictor
         st.before, prev.before = prev, None
         prev = st
@@ -270,3 +278,46 @@ def test_the_tangents_inertia_turns_negative_at_eulers_load():
         K = pr.T.T @ pr.hyper.tangent(st.u) @ pr.T
         negatives[f] = factor(K).negative
     assert negatives == {0.9: 0, 1.1: 1}
+
+
+def _point(c):
+    return SimpleNamespace(
+        control=c,
+        iterations=3,
+        residual=1e-7,
+        negative_eigenvalues=0,
+        passed_negative=0,
+        refreshes=1,
+        before=None,
+        drop_tangent=lambda: None,
+    )
+
+
+def test_a_failed_step_is_handed_on_where_the_caller_asks_and_cut_where_not():
+    """follow's on_failure: True ends the path at the failed try (recorded with the solver's
+    own iteration count and "handed on"), False lets the step be cut as before."""
+
+    def state_at(prev, c):
+        if c > 0.25:
+            err = FESolveError(f"no equilibrium at {c}")
+            err.residual, err.iterations = 0.3, 5
+            raise err
+        return _point(c)
+
+    seen = []
+    states, steps = follow(
+        None,
+        [1.0],
+        state_at,
+        _point(0.0),
+        first=0.1,
+        largest=0.1,
+        on_failure=lambda sts, exc: seen.append((len(sts), str(exc))) or True,
+    )
+    assert [round(s.control, 9) for s in states] == [0.0, 0.1, 0.2]
+    assert seen == [(3, "no equilibrium at 0.30000000000000004")]
+    assert not steps[-1].converged and steps[-1].iterations == 5
+    assert "handed on" in steps[-1].note and steps[-1].residual == 0.3
+    # without the hand-off the step is cut until the path gives up, each try recorded
+    with pytest.raises(FESolveError, match="the path stopped at 0.2"):
+        follow(None, [1.0], state_at, _point(0.0), first=0.1, largest=0.1)

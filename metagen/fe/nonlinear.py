@@ -30,6 +30,7 @@ from .hyper import Hyperelastic
 MAX_ITER = 14
 PARDISO_FROM = 20000  # unknowns: below this SuperLU is faster (PARDISO's set-up dominates)
 MODIFIED_RATE = 0.3  # a modified-Newton iteration must cut the residual by this, else refresh
+ARC_CORRECTION = 0.5  # of the arc step: the most one corrector iteration moves the plates
 RTOL = 1e-5  # residual over the largest nodal force (a buckled plateau stalls near 1e-6)
 GROW, CUT = 1.6, 0.5
 MIN_STEP_FRACTION = 1e-4  # of the first step: below this a path gives up
@@ -348,10 +349,21 @@ class Problem:
         X = self.plates.nodes[self.top]
         return float(F[:, 2].sum()), float(np.sum(X[:, 0] * F[:, 1] - X[:, 1] * F[:, 0]))
 
-    def solve(self, dz, theta0, prev: State | None = None, *, max_iter=MAX_ITER, rtol=RTOL):
+    def solve(
+        self,
+        dz,
+        theta0,
+        prev: State | None = None,
+        *,
+        max_iter=MAX_ITER,
+        rtol=RTOL,
+        patience: int | None = None,
+    ):
         """Newton at the plate gap dz (and rotation theta0, the start when it is free), from
         the tangent predictor of ``prev`` (a converged state: its tangent's response to the
-        plates' move), or from rest. Raises :class:`FESolveError` if it does not converge."""
+        plates' move), or from rest. ``patience``: give up after that many fresh tangents in
+        a row that bring no new smallest residual (where a caller has another method to
+        hand the step to). Raises :class:`FESolveError` if it does not converge."""
         T, h = self.T, self.hyper
         q, theta = np.zeros(T.shape[1]), float(theta0)
         if prev is not None:
@@ -360,6 +372,7 @@ class Problem:
         # as the residual stops falling fast
         fac = None if prev is None else prev.factor
         last, res, passed, refreshes = math.inf, math.inf, 0, 0
+        best, fruitless = math.inf, 0
         for it in range(1, max_iter + 1):
             u = self.displacement(q, dz, theta)
             f = h.force(u)
@@ -374,7 +387,12 @@ class Problem:
             if not math.isfinite(res):
                 break
             stale = not (fac is None or res > MODIFIED_RATE * last)
+            if res < best:
+                best, fruitless = res, 0
             if not stale:
+                if patience is not None and fruitless >= patience:
+                    break
+                fruitless += 1
                 fac = self._factor(h.tangent(u), dz, theta, f)
                 refreshes += 1
                 if fac.negative is not None:
@@ -415,6 +433,7 @@ class Problem:
             "iterations)"
         )
         err.residual = res if math.isfinite(res) else None
+        err.iterations = it
         raise err
 
     def solve_arc(
@@ -437,12 +456,13 @@ class Problem:
         norm = float(np.hypot(*sec))
         if norm == 0.0:
             raise FESolveError("arc length needs two distinct states to set its direction")
-        t = sec / norm
-        s_ = ds / norm  # of the last step
-        q = prev.q + s_ * (prev.q - before.q)
-        dz, theta = prev.dz + ds * t[0], prev.theta + ds * t[1] / weight
-        a = self.plates.approach()
-        fac = prev.factor
+        t, q, dz, theta = self._arc_predict(prev, before, sec / norm, ds / norm, ds, weight)
+        # modified Newton on prev's factor first; the border (the plates' approach's dR/d dz)
+        # is the factored tangent's, so a stale iteration assembles nothing (a tangent costs
+        # most of a factorisation's time)
+        fac, x_b = None, None
+        if prev.factor is not None and prev.tangent is not None:
+            fac, x_b = prev.factor, self._border(prev.factor, prev.tangent, prev.dz, prev.theta)
         last, res, refreshes = math.inf, math.inf, 0
         for it in range(1, max_iter + 1):
             u = self.displacement(q, dz, theta)
@@ -460,23 +480,29 @@ class Problem:
             if not math.isfinite(res):
                 break
             stale = not (fac is None or res > MODIFIED_RATE * last)
-            K = None
             if not stale:
                 K = h.tangent(u)
                 fac = self._factor(K, dz, theta, f)
+                x_b = self._border(fac, K, dz, theta)
                 refreshes += 1
             else:
                 self.stats["modified"] += 1
-                K = h.tangent(u)  # the border needs this state's dR/d dz
             last = res
-            Ka = K @ a
-            b = np.append(T.T @ Ka, t1 @ Ka)
-            x_R, x_b = fac.solve(R), fac.solve(b)
+            x_R = fac.solve(R)
             # the plane: t0 d dz + t1 weight d theta = 0 (the predictor lies on it)
             ddz = (t[1] * weight * x_R[-1]) / (t[0] - t[1] * weight * x_b[-1])
             d = -(x_R + x_b * ddz)
             if not (np.all(np.isfinite(d)) and math.isfinite(ddz)):
                 break
+            # a correction that moves the plates by more than half the step has found the
+            # soft mode of a stale tangent (the post-buckled plateau's), not the path: refresh
+            # the tangent; a fresh one's correction is cut to that length
+            move = float(np.hypot(ddz, weight * d[-1]))
+            if move > ARC_CORRECTION * ds:
+                if stale:
+                    fac, last = None, math.inf
+                    continue
+                d, ddz = d * (ARC_CORRECTION * ds / move), ddz * (ARC_CORRECTION * ds / move)
             step, ok = 1.0, False
             for _ in range(10):
                 qn, tn, zn = q + step * d[:n], theta + step * d[-1], dz + step * ddz
@@ -502,7 +528,57 @@ class Problem:
             f"(residual {res:.2e} after {it} iterations)"
         )
         err.residual = res if math.isfinite(res) else None
+        err.iterations = it
         raise err
+
+    def _arc_predict(self, prev, before, sec, ratio, ds, weight):
+        """The arc step's start and direction (a unit vector in (dz, weight theta)): of the
+        secant's (a step ``ds`` on along the line through ``before`` and ``prev``, q
+        extrapolated by ``ratio`` of the last step) and the tangent's (``prev``'s factored
+        tangent's response to a move of the plates, the direction the path has at
+        ``prev``), the one with the smaller residual. On a path that bends (a buckled
+        pattern growing on hinges), the secant lags the bend by the last step's angle, and
+        its q, a straight line through two states, lands far off the equilibrium; the
+        tangent starts on the path's own direction. Counts the winners in
+        ``stats['predictor']`` as arc-secant and arc-tangent."""
+        n = self.T.shape[1]
+        cands = [
+            (
+                "arc-secant",
+                sec,
+                prev.q + ratio * (prev.q - before.q),
+                prev.dz + ds * sec[0],
+                prev.theta + ds * sec[1] / weight,
+            )
+        ]
+        if prev.tangent is not None and prev.factor is not None:
+            x = self._border(prev.factor, prev.tangent, prev.dz, prev.theta)
+            v = np.array([1.0, -weight * x[-1]])  # (d dz, weight d theta) per unit d dz
+            if np.all(np.isfinite(x)):
+                tt = v / np.hypot(*v)
+                tt = tt if tt @ sec >= 0.0 else -tt  # on along the path, not back
+                step = ds * tt[0]  # the move in dz
+                cands.append(
+                    (
+                        "arc-tangent",
+                        tt,
+                        prev.q - x[:n] * step,
+                        prev.dz + step,
+                        prev.theta - x[-1] * step,
+                    )
+                )
+        res = [self._residual(q, dz, th) for _k, _t, q, dz, th in cands]
+        best = int(np.argmin(res)) if math.isfinite(min(res)) else 0
+        counts = self.stats.setdefault("predictor", {})
+        counts[cands[best][0]] = counts.get(cands[best][0], 0) + 1
+        return cands[best][1:]
+
+    def _border(self, fac, K, dz, theta) -> np.ndarray:
+        """The (q, theta) response to a unit move of the plates' gap under the tangent K
+        (factored in ``fac``): fac^-1 of dR/d dz, the bordered system's second column."""
+        Ka = K @ self.plates.approach()
+        t1 = self.plates.motion(dz, theta, 1)
+        return fac.solve(np.append(self.T.T @ Ka, t1 @ Ka))
 
     def _converged(self, u, q, dz, theta, f, iterations, res, passed, refreshes) -> State:
         """The converged state at u, with its tangent factored (the next step's predictor and
@@ -658,12 +734,15 @@ def follow(
     largest: float,
     on_state=None,
     stop=None,
+    on_failure=None,
 ):
     """Follow a path from ``start`` through each value in ``controls`` in turn, with steps
     that adapt (grow after easy steps, halve after a failure, never past the next requested
     value). ``state_at(previous_state, control)`` solves one point.
     ``on_state(control, state)`` sees every converged state; ``stop(state)`` True ends the
-    path. Returns (states, steps) where steps includes every failed try."""
+    path; ``on_failure(states, exc)`` True ends it at a failed try (another method takes
+    over from the states so far) instead of cutting the step. Returns (states, steps) where
+    steps includes every failed try."""
     states, steps = [start], []
     c, h = start.control, first
     targets = [float(x) for x in np.atleast_1d(controls)]
@@ -676,7 +755,11 @@ def follow(
         except FESolveError as exc:
             # the failed try's last residual where Newton got one (never NaN in a record)
             last = getattr(exc, "residual", None)
-            steps.append(Step(nxt, False, MAX_ITER, last, None, f"{exc}; step cut"))
+            its = getattr(exc, "iterations", MAX_ITER)
+            if on_failure is not None and on_failure(states, exc):
+                steps.append(Step(nxt, False, its, last, None, f"{exc}; path handed on"))
+                break
+            steps.append(Step(nxt, False, its, last, None, f"{exc}; step cut"))
             h *= CUT
             if h < MIN_STEP_FRACTION * first:
                 raise FESolveError(f"the path stopped at {c:.6g}: {exc}") from exc

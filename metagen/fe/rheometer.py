@@ -528,7 +528,9 @@ def compress(b: Body, free_rotation: bool, keep=(), progress=None, checkpoint=No
     records.append({**_record(b, rest, 0.0, 0.0)})
 
     def at(prev, delta):
-        return pr.solve(delta * h0, prev.theta, prev)
+        # torque-free, a step Newton cannot finish goes to arc length (failed, below): three
+        # fresh tangents without progress are enough to know
+        return pr.solve(delta * h0, prev.theta, prev, patience=3 if free_rotation else None)
 
     def seen(delta, st):
         rec = _record(b, st, delta, 0.0)
@@ -562,11 +564,29 @@ def compress(b: Body, free_rotation: bool, keep=(), progress=None, checkpoint=No
                 return True
         return False
 
+    def failed(states, exc):
+        # torque-free: a step at a fixed gap that Newton cannot finish is, before contact, a
+        # step into the buckled branch, where the twist runs ahead; arc length takes over
+        # from the last two states rather than cutting the step again and again
+        if free_rotation and len(states) >= 2:
+            why["arc_from"] = states[-1].dz / h0
+            why["arc_after"] = str(exc)
+            return True
+        return False
+
     states, steps = follow(
-        pr, targets, at, rest, first=s.first_step, largest=s.largest_step, on_state=seen, stop=stop
+        pr,
+        targets,
+        at,
+        rest,
+        first=s.first_step,
+        largest=s.largest_step,
+        on_state=seen,
+        stop=stop,
+        on_failure=failed,
     )
     if "arc_from" in why and "touched" not in why["reason"]:
-        _arc(pr, states[-2], states[-1], w, h0, s, steps, seen, touched)
+        _arc(pr, states[-2], states[-1], w, h0, s, steps, seen, touched, why.get("arc_after"))
     why["initial_gap_mm"] = g0
     return records, steps, kept, why, pr.stats
 
@@ -575,29 +595,38 @@ ARC_FROM = 1.0  # the twist's plate displacement over the compression's, per ste
 ARC_MIN = 1e-3  # of the first arc step: below this the path gives up
 
 
-def _arc(pr, before, prev, w, h0, s, steps, seen, touched):
+def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
     """Arc length from ``prev`` (on in steps that adapt as follow's do) to delta_max or
-    the walls' contact; the last step lands on delta_max exactly (by strain control)."""
+    the walls' contact; the last step lands on delta_max exactly (by strain control).
+    ``failure``: strain control's failed try that handed the path on, if one did."""
     end = s.delta_max * h0
     ds = float(np.hypot(prev.dz - before.dz, w * (prev.theta - before.theta)))
+    why = (
+        f"strain control failed beyond it ({failure})"
+        if failure
+        else "the twist runs ahead of the compression (past the onset)"
+    )
     first, note = (
         ds,
         (
-            f"from delta = {prev.dz / h0:.5g} the twist runs ahead of the compression (past the "
-            "onset): arc length in the plates' (gap, twist) takes over from strain control"
+            f"from delta = {prev.dz / h0:.5g} {why}: arc length in the plates' (gap, twist) "
+            "takes over from strain control"
         ),
     )
     while prev.dz < end - 1e-12:
         try:
             st = pr.solve_arc(prev, before, ds, w)
-            if st.dz > end:  # past the end: land on it by strain control from prev
-                st = pr.solve(end, prev.theta, prev)
+            if st.dz > end:  # past the end: land on it by strain control, a small step back
+                try:
+                    st = pr.solve(end, st.theta, st)
+                except FESolveError:
+                    st = pr.solve(end, prev.theta, prev)
         except FESolveError as exc:
             steps.append(
                 Step(
                     prev.dz / h0,
                     False,
-                    MAX_ITER,
+                    getattr(exc, "iterations", MAX_ITER),
                     getattr(exc, "residual", None),
                     None,
                     f"{exc}; arc step cut",
