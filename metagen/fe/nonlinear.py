@@ -30,6 +30,7 @@ from .hyper import Hyperelastic
 MAX_ITER = 14
 PARDISO_FROM = 20000  # unknowns: below this SuperLU is faster (PARDISO's set-up dominates)
 MODIFIED_RATE = 0.3  # a modified-Newton iteration must cut the residual by this, else refresh
+ARC_PATIENCE = 3  # fresh tangents in a row without a new smallest residual: cut the step
 ARC_CORRECTION = 0.5  # of the arc step: the most one corrector iteration moves the plates
 RTOL = 1e-5  # residual over the largest nodal force (a buckled plateau stalls near 1e-6)
 GROW, CUT = 1.6, 0.5
@@ -464,6 +465,7 @@ class Problem:
         if prev.factor is not None and prev.tangent is not None:
             fac, x_b = prev.factor, self._border(prev.factor, prev.tangent, prev.dz, prev.theta)
         last, res, refreshes = math.inf, math.inf, 0
+        best, fruitless = math.inf, 0
         for it in range(1, max_iter + 1):
             u = self.displacement(q, dz, theta)
             f = h.force(u)
@@ -480,7 +482,14 @@ class Problem:
             if not math.isfinite(res):
                 break
             stale = not (fac is None or res > MODIFIED_RATE * last)
+            if res < best:
+                best, fruitless = res, 0
             if not stale:
+                # fresh tangents that bring no new smallest residual: the step is too long
+                # (the caller cuts it) and more iterations would not save it
+                if fruitless >= ARC_PATIENCE:
+                    break
+                fruitless += 1
                 K = h.tangent(u)
                 fac = self._factor(K, dz, theta, f)
                 x_b = self._border(fac, K, dz, theta)
