@@ -227,7 +227,7 @@ def test_arc_length_follows_the_elastica_and_stays_on_its_plane():
     while prev.dz < 0.012 * L:
         sec = np.array([prev.dz - prev.before.dz, radius * (prev.theta - prev.before.theta)])
         norm, ds = np.linalg.norm(sec), 0.0005 * L
-        tdir, _q, dz0, theta0 = pr._arc_predict(
+        tdir, _q, dz0, theta0, _x = pr._arc_predict(
             prev, prev.before, sec / norm, ds / norm, ds, radius
         )
         assert tdir @ sec > 0 and np.hypot(dz0 - prev.dz, radius * (theta0 - prev.theta)) == (

@@ -457,13 +457,11 @@ class Problem:
         norm = float(np.hypot(*sec))
         if norm == 0.0:
             raise FESolveError("arc length needs two distinct states to set its direction")
-        t, q, dz, theta = self._arc_predict(prev, before, sec / norm, ds / norm, ds, weight)
+        t, q, dz, theta, x_b = self._arc_predict(prev, before, sec / norm, ds / norm, ds, weight)
         # modified Newton on prev's factor first; the border (the plates' approach's dR/d dz)
         # is the factored tangent's, so a stale iteration assembles nothing (a tangent costs
         # most of a factorisation's time)
-        fac, x_b = None, None
-        if prev.factor is not None and prev.tangent is not None:
-            fac, x_b = prev.factor, self._border(prev.factor, prev.tangent, prev.dz, prev.theta)
+        fac = prev.factor if x_b is not None else None
         last, res, refreshes = math.inf, math.inf, 0
         best, fruitless = math.inf, 0
         for it in range(1, max_iter + 1):
@@ -548,8 +546,9 @@ class Problem:
         ``prev``), the one with the smaller residual. On a path that bends (a buckled
         pattern growing on hinges), the secant lags the bend by the last step's angle, and
         its q, a straight line through two states, lands far off the equilibrium; the
-        tangent starts on the path's own direction. Counts the winners in
-        ``stats['predictor']`` as arc-secant and arc-tangent."""
+        tangent starts on the path's own direction. Also returns ``prev``'s border (its
+        factor's response to the gap, None without a factor), the corrector's first.
+        Counts the winners in ``stats['predictor']`` as arc-secant and arc-tangent."""
         n = self.T.shape[1]
         cands = [
             (
@@ -560,6 +559,7 @@ class Problem:
                 prev.theta + ds * sec[1] / weight,
             )
         ]
+        x = None
         if prev.tangent is not None and prev.factor is not None:
             x = self._border(prev.factor, prev.tangent, prev.dz, prev.theta)
             v = np.array([1.0, -weight * x[-1]])  # (d dz, weight d theta) per unit d dz
@@ -580,7 +580,7 @@ class Problem:
         best = int(np.argmin(res)) if math.isfinite(min(res)) else 0
         counts = self.stats.setdefault("predictor", {})
         counts[cands[best][0]] = counts.get(cands[best][0], 0) + 1
-        return cands[best][1:]
+        return (*cands[best][1:], x)
 
     def _border(self, fac, K, dz, theta) -> np.ndarray:
         """The (q, theta) response to a unit move of the plates' gap under the tangent K
