@@ -30,7 +30,7 @@ from .hyper import Hyperelastic
 MAX_ITER = 14
 PARDISO_FROM = 20000  # unknowns: below this SuperLU is faster (PARDISO's set-up dominates)
 MODIFIED_RATE = 0.3  # a modified-Newton iteration must cut the residual by this, else refresh
-ARC_PATIENCE = 3  # fresh tangents in a row without a new smallest residual: cut the step
+PATIENCE = 3  # fresh tangents in a row without a new smallest residual: hand the step on
 ARC_CORRECTION = 0.5  # of the arc step: the most one corrector iteration moves the plates
 RTOL = 1e-5  # residual over the largest nodal force (a buckled plateau stalls near 1e-6)
 GROW, CUT = 1.6, 0.5
@@ -485,7 +485,7 @@ class Problem:
             if not stale:
                 # fresh tangents that bring no new smallest residual: the step is too long
                 # (the caller cuts it) and more iterations would not save it
-                if fruitless >= ARC_PATIENCE:
+                if fruitless >= PATIENCE:
                     break
                 fruitless += 1
                 K = h.tangent(u)

@@ -46,6 +46,7 @@ from .nonlinear import (
     CUT,
     GROW,
     MAX_ITER,
+    PATIENCE,
     Congruence,
     Plates,
     Problem,
@@ -530,7 +531,7 @@ def compress(b: Body, free_rotation: bool, keep=(), progress=None, checkpoint=No
     def at(prev, delta):
         # torque-free, a step Newton cannot finish goes to arc length (failed, below): three
         # fresh tangents without progress are enough to know
-        return pr.solve(delta * h0, prev.theta, prev, patience=3 if free_rotation else None)
+        return pr.solve(delta * h0, prev.theta, prev, patience=PATIENCE if free_rotation else None)
 
     def seen(delta, st):
         rec = _record(b, st, delta, 0.0)
