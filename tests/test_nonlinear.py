@@ -7,6 +7,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 from scipy.special import ellipe, ellipk
@@ -16,7 +17,16 @@ from metagen.fe.elasticity import Assembler
 from metagen.fe.errors import FESolveError
 from metagen.fe.hyper import Hyperelastic, skfem_tangent
 from metagen.fe.material import RESIN, Material
-from metagen.fe.nonlinear import Plates, Problem, factor, follow, free_map
+from metagen.fe.nonlinear import (
+    PARDISO_FROM,
+    Analysis,
+    Patterns,
+    Plates,
+    Problem,
+    factor,
+    follow,
+    free_map,
+)
 
 
 def _cube(n=2):
@@ -278,6 +288,32 @@ def test_the_tangents_inertia_turns_negative_at_eulers_load():
         K = pr.T.T @ pr.hyper.tangent(st.u) @ pr.T
         negatives[f] = factor(K).negative
     assert negatives == {0.9: 0, 1.1: 1}
+
+
+def test_factors_sharing_one_analysis_each_solve_their_own_matrix_and_count_its_inertia():
+    """PARDISO's analysis is kept per pattern and shared by every factor of it, up to its
+    slots and beyond (a factor past the last slot analyses on its own): each factor alive
+    at once still solves its own matrix and counts its own negative eigenvalues. The
+    matrices: tridiag(-1, 2, -1) - s, whose eigenvalues 2 - 2 cos(k pi / (n + 1)) - s are
+    known, so is the inertia."""
+    pytest.importorskip("pypardiso")
+    n = PARDISO_FROM + 1
+    lam = 2.0 - 2.0 * np.cos(np.arange(1, n + 1) * np.pi / (n + 1))
+    lap = sp.diags([-np.ones(n - 1), 2.0 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csr")
+    patterns = Patterns()
+    shifts = [0.0137 * (i + 1) for i in range(Analysis.SLOTS + 3)]
+    factors = [factor(lap - s * sp.eye(n, format="csr"), patterns) for s in shifts]
+    assert {f.kind for f in factors} == {"PARDISO"}
+    b = np.random.default_rng(0).standard_normal(n)
+    for s, f in zip(shifts, factors, strict=True):
+        assert f.negative == int(np.sum(lam < s))
+        x = f.solve(b)
+        assert np.linalg.norm((lap @ x - s * x) - b) < 1e-8 * np.linalg.norm(b)
+    # the slots come back as the factors go: a new factor of the pattern uses the shared one
+    shared = patterns.analysis(sp.triu(lap, format="csr"))
+    assert shared.free_slots == 0
+    del factors, f
+    assert shared.free_slots == Analysis.SLOTS
 
 
 def _point(c):
