@@ -257,10 +257,14 @@ def test_a_cached_calibration_re_predicts_the_winner_and_both_answers_are_shown(
     assert set(e["calibrated"]["margins"]) == {t.key for t in targets}
 
 
-@pytest.fixture(scope="module")
-def delta_c_012():
-    """One search (delta_c 0.12 over a, b, c, nothing calibrated) that several tests read."""
+def _delta_c_012():
     return search([value_target("delta_c", "--delta-c", "0.12")], _space(Design()), verify="none")
+
+
+@pytest.fixture(scope="module")
+def delta_c_012(shared):
+    """One search (delta_c 0.12 over a, b, c, nothing calibrated) that several tests read."""
+    return shared("search_delta_c_012", _delta_c_012)
 
 
 def test_without_a_calibration_the_entry_says_how_to_get_one(delta_c_012):

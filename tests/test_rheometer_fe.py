@@ -26,9 +26,15 @@ SHORT = Settings(
 )
 
 
-@pytest.fixture(scope="module")
-def small_body():
+def _small_body():
     return body(SMALL, SHORT)
+
+
+@pytest.fixture(scope="module")
+def small_body(shared):
+    # once a run, not once a module visit: work stealing moves this file's tests between
+    # the workers, and a module fixture was built again on each arrival (3 times, 3 s each)
+    return shared("rheometer_small_body", _small_body)
 
 
 def test_the_wedge_pairs_its_cut_faces_by_the_half_turn(small_body):
@@ -78,10 +84,14 @@ def test_the_contact_gap_closes_under_a_uniform_squeeze(small_body):
 ONE = Design(layers=1)
 
 
-@pytest.fixture(scope="module")
-def both_domains():
-    """The one-layer part on the wedge and on the sector, with the same seeded (odd) mode."""
+def _both_domains():
     return {dom: body(ONE, replace(SHORT, domain=dom)) for dom in ("wedge", "sector")}
+
+
+@pytest.fixture(scope="module")
+def both_domains(shared):
+    """The one-layer part on the wedge and on the sector, with the same seeded (odd) mode."""
+    return shared("rheometer_both_domains", _both_domains)
 
 
 def test_the_sector_pairs_its_cuts_by_the_turn_and_holds_both_families(both_domains):
