@@ -7,8 +7,9 @@ masters of any ties between nodes, such as a symmetry's pairing), g the plates' 
 rigid motion. With the plates' rotation theta free (a torsion-free test) theta is one more
 unknown, found with the rest (the torque vanishes at the solution). The equilibria are the
 stationary points of W(u(q)), and a stable one is a minimum: the factor's pivots give the
-tangent's inertia (Sylvester's law, SuperLU factoring symmetrically without pivoting), so a
-negative eigenvalue, a lost stability, is reported where it appears, never stepped over.
+tangent's inertia (Sylvester's law: PARDISO's count, or SuperLU's factoring symmetrically
+without pivoting), so a negative eigenvalue, a lost stability, is reported where it appears,
+never stepped over.
 """
 
 from __future__ import annotations
@@ -28,7 +29,10 @@ from .errors import FESolveError
 from .hyper import Hyperelastic
 
 MAX_ITER = 14
-PARDISO_FROM = 20000  # unknowns: below this SuperLU is faster (PARDISO's set-up dominates)
+# unknowns: below this SuperLU is as fast. Measured here (one thread) a factorisation and a
+# solve, SuperLU / PARDISO / PARDISO on a shared analysis: 3.7k 0.03 / 0.04 / 0.012 s,
+# 15k 0.6-0.9 / 0.30 / 0.16 s, the bulk tube's 18k 2.1 / 0.35 / 0.21 s
+PARDISO_FROM = 3000
 MODIFIED_RATE = 0.3  # a modified-Newton iteration must cut the residual by this, else refresh
 PATIENCE = 3  # fresh tangents in a row without a new smallest residual: hand the step on
 ARC_CORRECTION = 0.5  # of the arc step: the most one corrector iteration moves the plates
