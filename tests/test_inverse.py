@@ -272,6 +272,20 @@ def test_without_a_calibration_the_entry_says_how_to_get_one(delta_c_012):
     assert c["used"] is None and "metagen calibrate" in c["reason"]
 
 
+def test_a_shown_design_carries_the_whole_prediction_predict_prints(delta_c_012):
+    """Candidates are ranked on their onsets alone (no G_n sweep where no target asks a
+    sign); what is shown has predict's whole sweep, the same numbers a fresh one gives."""
+    from metagen.search.inverse import forward
+
+    targets = [value_target("delta_c", "--delta-c", "0.12")]
+    for e in delta_c_012["designs"]:
+        assert "_sweep" not in e
+        fresh, _ = forward(Design(**e["design"]), targets)
+        assert len(e["prediction"]["moduli"]) == len(fresh["moduli"]) > 40
+        assert e["prediction"]["moduli"] == fresh["moduli"]
+        assert e["prediction"]["regimes"] == fresh["regimes"]
+
+
 def test_every_design_says_how_far_the_mapping_error_moves_its_onsets(delta_c_012):
     for e in delta_c_012["designs"]:
         band = e["uncertainty"]

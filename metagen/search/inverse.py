@@ -368,15 +368,23 @@ def _design_of(space: Space, row: dict) -> Design | None:
         return None
 
 
-def forward(design: Design, targets: list[Target], params=None) -> tuple[dict, dict]:
+def forward(
+    design: Design, targets: list[Target], params=None, sweep: bool = True
+) -> tuple[dict, dict]:
     """The spring model's prediction of a design (``metagen predict``'s sweep plus the
-    targets' pre-compressions) and each target's margin from it."""
+    targets' pre-compressions) and each target's margin from it. ``sweep = False`` where
+    no target is a G_n sign: the torsions at the sweep's pre-compressions are skipped (the
+    margins are the same, the prediction's G_n curve holds delta = 0 only), for the
+    candidates a search ranks but may not show (:func:`_complete` fills the sweep in)."""
     from ..model import params_from_design, predict
     from ..model.predict import DEFAULT_DELTAS, ZERO_THRESHOLD
 
     p = params if params is not None else params_from_design(design)
     extra = [d for t in targets for d in t.deltas() if 0.0 <= d < 1.0]
-    deltas = np.unique(np.round(np.concatenate([DEFAULT_DELTAS, extra]), 10))
+    if not sweep and not extra:
+        deltas = np.zeros(1)
+    else:
+        deltas = np.unique(np.round(np.concatenate([DEFAULT_DELTAS, extra]), 10))
     pr = predict(p, deltas)
     out = pr.to_dict()
     gn = {round(float(d), 10): g for d, g in zip(pr.deltas, pr.G_n_over_Y, strict=True)}
@@ -478,8 +486,11 @@ def _entry(design, targets, printer, limit, screen_row, calibrated=True) -> dict
     pa = _printability(design, printer, limit)
     if pa["errors"]:
         return None
+    from ..model import params_from_design
+
     try:
-        pr, margins = forward(design, targets)
+        p = params_from_design(design)  # the surrogate as conditioned now (a later round's)
+        pr, margins = forward(design, targets, params=p, sweep=False)
     except MetagenError:
         return None
     far = extrapolation(design)
@@ -497,6 +508,8 @@ def _entry(design, targets, printer, limit, screen_row, calibrated=True) -> dict
         "extrapolation": far,
         "screen": {k: screen_row[k] for k in ("delta_b", "delta_c")},
     }
+    if not any(0.0 <= d < 1.0 for t in targets for d in t.deltas()):
+        entry["_sweep"] = p  # ranked on the onsets; the G_n sweep when it is shown
     if calibrated:
         entry["calibrated"] = _calibrated(design, targets)
     return entry
@@ -604,6 +617,8 @@ def search(
         shown = met[:top] if met else inside[:1]
         for e in shown:
             e["calibrated"] = _calibrated(Design(**e["design"]), targets)
+    for e in shown:
+        _complete(e, targets)
     out = {
         "designs": shown,
         "targets": [t.to_dict() for t in targets],
@@ -640,6 +655,14 @@ def search(
     cheap = out["seconds"] - (fe_seconds or 0.0)  # the FE verification is not per candidate
     out["seconds_per_candidate"] = cheap / max(out["candidates_evaluated"], 1)
     return out
+
+
+def _complete(e: dict, targets: list[Target]) -> None:
+    """A shown entry's prediction with ``metagen predict``'s whole G_n sweep (a ranked
+    entry's holds the onsets alone; the margins and the verdict do not change)."""
+    p = e.pop("_sweep", None)
+    if p is not None:  # the constants it was ranked with, whatever surrogate made them
+        e["prediction"] = forward(Design(**e["design"]), targets, params=p)[0]
 
 
 VERIFY = ("fe", "none")
