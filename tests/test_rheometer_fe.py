@@ -369,6 +369,60 @@ def test_the_headline_numbers_recover_a_known_curve():
     assert out["reasons"]["delta_c_contact"]
 
 
+def _turning_back(d):
+    """0.7 sqrt(delta - 0.005) to a peak at 0.009, then falling linearly through zero at
+    0.025 and on to the other sign (the paper's design, torque-free, does so by FE)."""
+    up = 0.7 * np.sqrt(np.maximum(d - 0.005, 0.0))
+    top = 0.7 * math.sqrt(0.004)
+    return np.where(d <= 0.009, up, top * (0.025 - d) / 0.016)
+
+
+def test_the_onset_law_is_fitted_on_the_twists_first_rise_only():
+    """A twist that peaks and turns back: A and delta_b come from its first rise, the peak
+    and where the twist changes sign are reported; fitted over every point between 20 and
+    80 % of |phi| (the rule before), the sign change's branch gave delta_b < 0."""
+    d = np.linspace(0.0, 0.05, 201)
+    tw = _turning_back(d)
+    A, db = R.twist_fit(d, tw)
+    assert A == pytest.approx(0.7, rel=1e-6) and db == pytest.approx(0.005, rel=1e-6)
+    peak = R.twist_peak(d, tw)
+    assert peak["delta"] == pytest.approx(0.009) and peak["twist_rad"] == pytest.approx(
+        0.7 * math.sqrt(0.004)
+    )
+    assert 0.025 <= peak["reverses_at_delta"] <= 0.025 + 0.05 / 200 + 1e-12
+    assert R.twist_peak(d, 0.7 * np.sqrt(np.maximum(d - 0.005, 0.0)))["reverses_at_delta"] is None
+    assert R.twist_fit(d, np.zeros_like(d)) is None and R.twist_peak(d, np.zeros_like(d)) is None
+
+
+def test_a_cached_run_reads_back_with_todays_headline_numbers(tmp_path):
+    """The headline numbers are a pure function of the curves: a finished record written by
+    older rules (here: a nonsense delta_b) reads back with them recomputed, and the run's own
+    reasons (the torsions', the domain's) kept."""
+    d = np.linspace(0.0, 0.05, 201)
+    s = Settings(delta_max=0.05, torsion_deltas=())
+    stale = {
+        "compression": {
+            "delta": list(d),
+            "stress_over_Y": list(0.1 * np.minimum(d, 0.005) + 0.002 * np.maximum(d - 0.005, 0)),
+            "twist_rad": list(_turning_back(d)),
+        },
+        "delta_c_contact": None,
+        "torsion": [],
+        "compression_clamped": None,
+        "delta_b": -0.13,
+        "twist_coefficient": 0.095,
+        "reasons": {"Yeff_pre_over_Y": "no state before half the onset", "torsion@0.1": "kept"},
+    }
+    (tmp_path / f"{R.cache_key(Design(), s)}.json").write_text(json.dumps(stale))
+    data = R.run(Design(), s, cache=tmp_path)
+    assert data["cached"] and data["delta_b"] == pytest.approx(0.005)
+    assert data["twist_coefficient"] == pytest.approx(0.7)
+    assert data["Yeff_pre_over_Y"] == pytest.approx(0.1)
+    assert data["twist_peak"]["delta"] == pytest.approx(0.009)
+    assert "Yeff_pre_over_Y" not in data["reasons"] and data["reasons"]["torsion@0.1"] == "kept"
+    assert data["reasons"]["delta_c_contact"]
+
+
 @pytest.mark.slow
 def test_the_paper_design_buckles_at_the_linear_onset_twists_and_has_g_n_negative_before(
     tmp_path,

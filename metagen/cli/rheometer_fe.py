@@ -99,6 +99,16 @@ def _spring(resolved, deltas):
     }, None
 
 
+def _peak_row(peak: dict | None) -> list:
+    """The torque-free twist's first peak, where the onset's square-root law ends."""
+    if not peak:
+        return []
+    text = f"peaks at {peak['twist_rad']:+.4f} rad at delta = {peak['delta']:.4f} (fit before it)"
+    if peak.get("reverses_at_delta") is not None:
+        text += f", then turns back: the sign changes by delta = {peak['reverses_at_delta']:.4f}"
+    return [("", text)]
+
+
 def run_fe(
     opts: dict,
     name,
@@ -183,6 +193,7 @@ def run_fe(
                 f"{q('delta_b', '.4f')} (twist fit; linear FE {data['delta_b_linear']:.4f})",
             ),
             ("twist", "phi = " + q("twist_coefficient", ".3f") + " sqrt(delta - delta_b)"),
+            *_peak_row(data.get("twist_peak")),
             (
                 "delta_c",
                 q("delta_c_contact", ".4f")

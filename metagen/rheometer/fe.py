@@ -69,11 +69,40 @@ def _columns(records: list[dict]) -> dict:
     return out
 
 
+def rising(phi: np.ndarray) -> int:
+    """The end (exclusive) of the twist's first rise: where |phi| has fallen back below 80 %
+    of its largest so far, the buckled pattern has turned back (the paper's design, torque-
+    free, peaks at 0.045 rad near delta = 0.009 and reverses by 0.025), and the square-root
+    law of the onset holds only before that."""
+    a = np.abs(np.asarray(phi, float))
+    peak = np.maximum.accumulate(a) if len(a) else a
+    back = np.flatnonzero((a < 0.8 * peak) & (peak >= 1e-3))
+    return int(back[0]) if len(back) else len(a)
+
+
+def twist_peak(delta: np.ndarray, phi: np.ndarray) -> dict | None:
+    """The first rise's largest twist and where, with where the twist changes sign after
+    it (None where it does not): the onset's law holds up to the peak only."""
+    end = rising(phi)
+    if end == 0 or np.abs(phi[:end]).max() < 1e-3:
+        return None
+    k = int(np.argmax(np.abs(phi[:end])))
+    sign = np.sign(phi[k])
+    flip = np.flatnonzero(np.sign(phi[k:]) == -sign)
+    return {
+        "delta": float(delta[k]),
+        "twist_rad": float(phi[k]),
+        "reverses_at_delta": float(delta[k + flip[0]]) if len(flip) else None,
+    }
+
+
 def twist_fit(delta: np.ndarray, phi: np.ndarray):
     """phi = A sqrt(delta - delta_b) fitted on phi^2 = A^2 (delta - delta_b) over the points
-    where the twist has grown to between 20 % and 80 % of its largest: (A, delta_b), or None
-    where the twist never grows (no buckling in the twist mode)."""
-    phi = np.abs(phi)
+    of the twist's first rise (:func:`rising`) where it has grown to between 20 % and 80 %
+    of its peak: (A, delta_b), or None where the twist never grows (no buckling in the twist
+    mode)."""
+    end = rising(phi)
+    delta, phi = np.asarray(delta, float)[:end], np.abs(np.asarray(phi, float)[:end])
     top = phi.max() if len(phi) else 0.0
     if top < 1e-3:
         return None
@@ -217,10 +246,34 @@ def summarise(data: dict) -> dict:
         "Yeff_plateau_over_Y": plateau,
         "delta_b": db,
         "twist_coefficient": A,
+        "twist_peak": twist_peak(np.array(c["delta"]), np.array(c["twist_rad"])),
         "largest_abs_G_n_over_G_s": ratio,
         "clamped": clamped,
         "reasons": reasons,
     }
+
+
+# the reasons that summarise() gives (the rest, the torsions' and the domain's, are the run's)
+HEADLINE_REASONS = (
+    "delta_b",
+    "twist_coefficient",
+    "Yeff_pre_over_Y",
+    "Yeff_plateau_over_Y",
+    "delta_c_contact",
+)
+
+
+def _headline(data: dict) -> dict:
+    """The headline numbers and their reasons put into ``data`` from its curves
+    (:func:`summarise`), replacing any a cached record holds: they are a pure function of
+    the curves, so a run finished under older rules reads back under today's."""
+    headline = summarise(data)
+    data.update({k: v for k, v in headline.items() if k not in ("reasons", "clamped")})
+    if headline["clamped"] is not None:
+        data["compression_clamped"]["summary"] = headline["clamped"]
+    kept = {k: v for k, v in data.get("reasons", {}).items() if k not in HEADLINE_REASONS}
+    data["reasons"] = {**kept, **headline["reasons"]}
+    return headline
 
 
 EXPERIMENTS = ("clamped", "torsion", "free")
@@ -247,6 +300,7 @@ def run(
     part_path = None if cache is None else Path(cache) / f"{key}.partial.json"
     if done_path is not None and done_path.exists():
         data = json.loads(done_path.read_text())
+        _headline(data)  # from the cached curves, by today's rules
         data["cached"] = True
         data["seconds"] = time.perf_counter() - t0
         return data
@@ -422,10 +476,7 @@ def run(
         "solver": stats,
         "settings": settings.to_dict(),
     }
-    headline = summarise(data)
-    data.update({k: v for k, v in headline.items() if k not in ("reasons", "clamped")})
-    if headline["clamped"] is not None:
-        data["compression_clamped"]["summary"] = headline["clamped"]
+    headline = _headline(data)
     even, odd = meta["delta_b_even"], meta["delta_b_linear"]
     if settings.domain == "wedge" and even < (1.0 - EVEN_MARGIN) * odd:
         # the domain's limit, said where it matters: the clamped curve past that strain
