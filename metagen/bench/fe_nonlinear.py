@@ -46,6 +46,7 @@ def spring_numbers(p) -> dict:
         ],
     }
     out = summarise(data)
+    out.pop("twist_peak")  # not one of the experiment's numbers
     out["delta_c"] = data["delta_c_contact"]
     return out
 
@@ -92,7 +93,7 @@ def run_fe_nonlinear(progress=None) -> dict:
         if path.exists():
             if progress:
                 progress(f"nonlinear FE ({level}), from its cache")
-            data = json.loads(path.read_text())
+            data = R.read_finished(path)
             rows.append(
                 {
                     "tier": f"nonlinear FE ({level})",

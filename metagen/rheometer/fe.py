@@ -263,6 +263,14 @@ HEADLINE_REASONS = (
 )
 
 
+def read_finished(path: Path) -> dict:
+    """A finished run's record as :func:`run` returns it from the cache: its headline
+    numbers recomputed from its curves by today's rules (:func:`_headline`)."""
+    data = json.loads(Path(path).read_text())
+    _headline(data)
+    return data
+
+
 def _headline(data: dict) -> dict:
     """The headline numbers and their reasons put into ``data`` from its curves
     (:func:`summarise`), replacing any a cached record holds: they are a pure function of
@@ -299,8 +307,7 @@ def run(
     done_path = None if cache is None else Path(cache) / f"{key}.json"
     part_path = None if cache is None else Path(cache) / f"{key}.partial.json"
     if done_path is not None and done_path.exists():
-        data = json.loads(done_path.read_text())
-        _headline(data)  # from the cached curves, by today's rules
+        data = read_finished(done_path)
         data["cached"] = True
         data["seconds"] = time.perf_counter() - t0
         return data
