@@ -431,7 +431,7 @@ def test_the_paper_design_buckles_at_the_linear_onset_twists_and_has_g_n_negativ
     of the thinnest hinge) the clamped compression's onset (the rings' rotation) is within
     10 % of the linear tier's delta_b, G_n before buckling is negative (the torsion at
     delta = 0.002), and the torque-free compression twists past the onset (to delta =
-    0.0062: each arc step past it costs about 18 s on this mesh)."""
+    0.0062, where the twist is still on its first rise)."""
     s = Settings(imperfection=0.005, delta_max=0.009, torsion_deltas=(0.002,))
     data = R.run(Design(), s, cache=tmp_path, experiments=("clamped", "torsion"))
     onset = data["compression_clamped"]["summary"]["delta_b"]
