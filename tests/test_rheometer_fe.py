@@ -369,6 +369,29 @@ def test_the_headline_numbers_recover_a_known_curve():
     assert out["reasons"]["delta_c_contact"]
 
 
+def test_the_torque_free_compression_is_seeded_with_its_own_softest_mode(small_body):
+    """The clamped linear mode holds the top; the torque-free compression's seed is the
+    perfect part's torque-free tangent's lowest eigenvector, which turns the top rigidly
+    about the axis: the same amplitude, a different shape, a rigid turn of the top."""
+    from metagen.fe.rheometer import free_seed
+
+    b = small_body
+    bf, info = free_seed(b)
+    assert "softest torque-free mode" in info["mode"]
+    assert info["eigenvalue"] < info["next_eigenvalue"]
+    assert bf.amplitude_mm == b.amplitude_mm and bf is not b
+    m, c = bf.wedge.mode, b.wedge.mode
+    assert np.abs(m).max() == pytest.approx(1.0)
+    assert abs(np.sum(m * c)) / (np.linalg.norm(m) * np.linalg.norm(c)) < 0.99
+    X = b.wedge.nodes[b.wedge.top]
+    U = m[b.wedge.top]
+    turn = np.column_stack([-X[:, 1], X[:, 0]])  # a unit rigid turn about the axis
+    k = float(np.sum(U[:, :2] * turn) / np.sum(turn * turn))
+    assert abs(k) > 1e-4  # the top turns
+    assert np.abs(U[:, :2] - k * turn).max() < 1e-9 and np.abs(U[:, 2]).max() < 1e-12
+    assert np.allclose(bf.X, b.wedge.nodes + b.amplitude_mm * m)
+
+
 def _turning_back(d):
     """0.7 sqrt(delta - 0.005) to a peak at 0.009, then falling linearly through zero at
     0.025 and on to the other sign (the paper's design, torque-free, does so by FE)."""

@@ -31,7 +31,7 @@ from __future__ import annotations
 import functools
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -59,8 +59,8 @@ from .results import LEVELS
 from .solve import ANTI, MIRROR, Conditions, Constrained, Frames, buckling, compression
 
 # 2: the imperfection's sign fixed; 3: the wedge's ring rotations over a period, the contact
-# gap without the cuts' own faces
-RHEOMETER_VERSION = 3
+# gap without the cuts' own faces; 4: the torque-free compression seeded with its own mode
+RHEOMETER_VERSION = 4
 TORSION_DELTAS = (0.005, 0.03, 0.06, 0.10)
 TORSION_PHIS = (0.025, 0.05, 0.075, 0.1)  # rad, the torsion's recorded angles
 _FLIP = [0, 2, 1, 3, 6, 5, 4, 7, 9, 8]  # a tet's nodes reordered after a reflection
@@ -488,6 +488,51 @@ def body(design: Design, settings: Settings, w: Wedge | None = None) -> Body:
         Gap(X, w.tets, w.cuts, w.images, w.z_mid, reach, w.nodes),
         amp,
     )
+
+
+FREE_SEED_AT = 0.9  # of the linear onset: where the torque-free tangent's softest mode is taken
+
+
+def free_seed(b: Body) -> tuple[Body, dict]:
+    """The body for the torque-free compression: the same imperfection amplitude, but of the
+    torque-free problem's own softest mode, the lowest eigenvector of the perfect part's
+    tangent (the top free to turn, theta one more unknown) compressed to 0.9 of the linear
+    onset. The clamped linear mode holds the top; seeded with it, the paper's design (coarse
+    wedge) takes a branch whose twist peaks at 0.045 rad and turns back, while its own mode
+    twists it on monotonically, 0.71 rad by delta = 0.03 (the experiment: 4.9 sqrt(delta -
+    delta_b), 0.66 rad there). Returns (body, what was seeded, for the record); where the
+    mode cannot be found, the clamped body and the reason."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    d, w = b.design, b.wedge
+    perfect = body(d, replace(b.settings, imperfection=0.0), w)
+    pr = perfect.problem(True)
+    at = FREE_SEED_AT * w.delta_b_linear
+    try:
+        st = pr.solve(at * d.h0, 0.0, pr.rest())
+        K, f = st.tangent, perfect.hyper.force(st.u)
+        t1 = pr.plates.motion(st.dz, st.theta, 1)
+        t2 = pr.plates.motion(st.dz, st.theta, 2)
+        Kt = K @ t1
+        col = sp.csr_matrix((pr.T.T @ Kt)[:, None])
+        A = sp.bmat([[pr._congruence(K), col], [col.T, [[t1 @ Kt + t2 @ f]]]], format="csc")
+        n = A.shape[0]
+        inv = spla.LinearOperator((n, n), matvec=st.factor.solve, dtype=float)
+        v0 = np.random.default_rng(0).standard_normal(n)  # the same mode every run
+        mu, V = spla.eigsh(A, k=2, sigma=0.0, OPinv=inv, which="LM", v0=v0, tol=1e-8)
+    except (FESolveError, spla.ArpackNoConvergence, ValueError) as exc:
+        return b, {"mode": "the clamped linear mode (as the clamped compression)", "why": str(exc)}
+    j = int(np.argmin(mu))
+    mode = _unit((pr.T @ V[:-1, j] + t1 * V[-1, j]).reshape(-1, 3))
+    seeded = body(d, b.settings, replace(w, mode=mode))
+    seeded.congruence = b.congruence  # the same T: the same map
+    return seeded, {
+        "mode": "the perfect part's softest torque-free mode (its tangent's lowest eigenvector, "
+        f"the top free to turn) at delta = {at:.4g}",
+        "eigenvalue": float(mu[j]),
+        "next_eigenvalue": float(np.max(mu)),
+    }
 
 
 def _record(b: Body, st, delta: float, phi: float) -> dict:

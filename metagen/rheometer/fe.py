@@ -29,7 +29,16 @@ from pathlib import Path
 import numpy as np
 
 from ..design import Design
-from ..fe.rheometer import DOMAINS, RHEOMETER_VERSION, Settings, body, compress, moduli, twist
+from ..fe.rheometer import (
+    DOMAINS,
+    RHEOMETER_VERSION,
+    Settings,
+    body,
+    compress,
+    free_seed,
+    moduli,
+    twist,
+)
 
 PLATEAU_FROM = 1.3  # the plateau's slope is taken from delta = 1.3 delta_b ...
 PLATEAU_TO = 0.9  # ... to 0.9 of delta_c (or to the last strain reached)
@@ -419,7 +428,11 @@ def run(
     tick("torsion")(1.0)
     # --- torque-free compression (the top free to turn: the twist)
     if needs["free"]:
-        result, _kept = _compression(b, True, (), tick("free"), "free_so_far", save)
+        ts = time.perf_counter()
+        bf, seed = free_seed(b)
+        ts = time.perf_counter() - ts
+        result, _kept = _compression(bf, True, (), tick("free"), "free_so_far", save)
+        result["seed"], result["seconds"] = seed, result["seconds"] + ts
         save("free", result)
     free = partial.get("free") or _not_run()
     account("compression", free["steps"], free["stats"])
@@ -472,6 +485,8 @@ def run(
             }[settings.seed],
             "fraction_of_thinnest_hinge": settings.imperfection,
             "amplitude_mm": meta["amplitude_mm"],
+            # the torque-free compression's own seed (same amplitude), where it ran
+            "torque_free": free.get("seed"),
         },
         "mesh": {
             "level": settings.level,
