@@ -793,7 +793,9 @@ class Problem:
         counts[kinds[best]] = counts.get(kinds[best], 0) + 1
         return guesses[best]
 
-    def _factor(self, K, dz, theta, f) -> Factor:
+    def reduced_tangent(self, K, dz, theta, f) -> sp.spmatrix:
+        """The tangent on the unknowns: T^T K T, bordered by theta's row and column where
+        the plates turn freely (f: the force at the state, for theta's second derivative)."""
         T = self.T
         if self._congruence is None:
             self._congruence = Congruence(T)
@@ -805,8 +807,11 @@ class Problem:
             col = (T.T @ Kt)[:, None]
             corner = np.array([[t1 @ Kt + t2 @ f]])
             Kr = sp.bmat([[Kr, sp.csr_matrix(col)], [sp.csr_matrix(col.T), corner]])
+        return Kr
+
+    def _factor(self, K, dz, theta, f) -> Factor:
         self.stats["factorizations"] += 1
-        return factor(Kr, self._patterns)
+        return factor(self.reduced_tangent(K, dz, theta, f), self._patterns)
 
 
 @dataclass(frozen=True)

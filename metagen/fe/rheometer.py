@@ -502,7 +502,6 @@ def free_seed(b: Body) -> tuple[Body, dict]:
     twists it on monotonically, 0.71 rad by delta = 0.03 (the experiment: 4.9 sqrt(delta -
     delta_b), 0.66 rad there). Returns (body, what was seeded, for the record); where the
     mode cannot be found, the clamped body and the reason."""
-    import scipy.sparse as sp
     import scipy.sparse.linalg as spla
 
     d, w = b.design, b.wedge
@@ -511,12 +510,8 @@ def free_seed(b: Body) -> tuple[Body, dict]:
     at = FREE_SEED_AT * w.delta_b_linear
     try:
         st = pr.solve(at * d.h0, 0.0, pr.rest())
-        K, f = st.tangent, perfect.hyper.force(st.u)
-        t1 = pr.plates.motion(st.dz, st.theta, 1)
-        t2 = pr.plates.motion(st.dz, st.theta, 2)
-        Kt = K @ t1
-        col = sp.csr_matrix((pr.T.T @ Kt)[:, None])
-        A = sp.bmat([[pr._congruence(K), col], [col.T, [[t1 @ Kt + t2 @ f]]]], format="csc")
+        f = perfect.hyper.force(st.u)
+        A = pr.reduced_tangent(st.tangent, st.dz, st.theta, f).tocsc()  # what st.factor holds
         n = A.shape[0]
         inv = spla.LinearOperator((n, n), matvec=st.factor.solve, dtype=float)
         v0 = np.random.default_rng(0).standard_normal(n)  # the same mode every run
@@ -524,7 +519,8 @@ def free_seed(b: Body) -> tuple[Body, dict]:
     except (FESolveError, spla.ArpackNoConvergence, ValueError) as exc:
         return b, {"mode": "the clamped linear mode (as the clamped compression)", "why": str(exc)}
     j = int(np.argmin(mu))
-    mode = _unit((pr.T @ V[:-1, j] + t1 * V[-1, j]).reshape(-1, 3))
+    turn = pr.plates.motion(st.dz, st.theta, 1)  # d u / d theta of the plates
+    mode = _unit((pr.T @ V[:-1, j] + turn * V[-1, j]).reshape(-1, 3))
     seeded = body(d, b.settings, replace(w, mode=mode))
     seeded.congruence = b.congruence  # the same T: the same map
     return seeded, {
