@@ -392,6 +392,34 @@ def test_the_torque_free_compression_is_seeded_with_its_own_softest_mode(small_b
     assert np.allclose(bf.X, b.wedge.nodes + b.amplitude_mm * m)
 
 
+@pytest.mark.parametrize("ran", [("free",), ("clamped",), ()])
+def test_the_charts_draw_any_subset_of_the_experiments(ran):
+    """`--experiments free` alone crashed in the chart of the rings (no clamped records):
+    each compression that was not run is drawn empty with its reason, never an error."""
+    from metagen.io.rheometer_fe import charts
+
+    d = [0.0, 0.01, 0.02]
+    why = "not run: not asked for (--experiments)"
+
+    def curve(name, on):
+        if name not in on:
+            return dict(delta=[], stress_over_Y=[], twist_rad=[], ring_rotation_rad=[], stopped=why)
+        rings = [[0, 0], [0.1, -0.1], [0.2, -0.2]]
+        return dict(delta=d, stress_over_Y=[0, 1e-3, 2e-3], twist_rad=[0, 0.1, 0.2],
+                    ring_rotation_rad=rings, stopped="reached")  # fmt: skip
+
+    data = {
+        "compression": curve("free", ran),
+        "compression_clamped": curve("clamped", ran),
+        "torsion": [],
+        "mesh": {"level": "coarse"},
+        "delta_c_contact": None,
+    }
+    pngs = charts(data)
+    assert set(pngs) == {"fe_compression", "fe_compression_clamped", "fe_torsion"}
+    assert all(p.startswith(b"\x89PNG") for p in pngs.values())
+
+
 def _turning_back(d):
     """0.7 sqrt(delta - 0.005) to a peak at 0.009, then falling linearly through zero at
     0.025 and on to the other sign (the paper's design, torque-free, does so by FE)."""

@@ -110,12 +110,16 @@ def charts(data: dict) -> dict[str, bytes]:
     out["fe_compression"] = _png(fig)
     plt.close(fig)
     fig, ax = plt.subplots(figsize=(5, 4))
-    for j in range(len(cc["ring_rotation_rad"][0])):
-        ax.plot(cc["delta"], [r[j] for r in cc["ring_rotation_rad"]], label=f"ring {j}")
+    rings = cc["ring_rotation_rad"]
+    for j in range(len(rings[0]) if rings else 0):
+        ax.plot(cc["delta"], [r[j] for r in rings], label=f"ring {j}")
     ax.set_xlabel("delta")
     ax.set_ylabel("ring rotation (rad)")
-    ax.legend(fontsize=8)
-    ax.set_title("clamped compression: the rings turn", fontsize=9)
+    if rings:
+        ax.legend(fontsize=8)
+        ax.set_title("clamped compression: the rings turn", fontsize=9)
+    else:  # the clamped compression was not asked for
+        ax.set_title(f"clamped compression: {cc['stopped']}", fontsize=9)
     fig.tight_layout()
     out["fe_compression_clamped"] = _png(fig)
     plt.close(fig)
