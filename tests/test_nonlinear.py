@@ -257,6 +257,37 @@ def test_arc_length_follows_the_elastica_and_stays_on_its_plane():
     assert abs(prev.theta) < 1e-4
 
 
+def test_the_arc_parabola_extrapolates_a_path_to_third_order():
+    """The arc corrector's third predictor: through three states of a path, in its chord
+    length. A straight path (q linear too) comes out exactly; on a circle of radius 1 in
+    (dz, weight theta) the start's error falls as the cube of the step, its direction's at
+    least as the square."""
+    from metagen.fe.nonlinear import _parabola
+
+    line = [
+        SimpleNamespace(dz=0.6 * s, theta=0.4 * s, q=np.array([s, -2 * s])) for s in (-2, -1, 0)
+    ]
+    t, q, dz, theta = _parabola(line, 0.5, 2.0)
+    assert np.allclose(t, [0.6, 0.8]) and np.allclose(q, [0.5, -1.0])
+    assert (dz, theta) == (pytest.approx(0.3), pytest.approx(0.2))
+
+    def errors(h):
+        a = (-2 * h, -h, 0.0)
+        arc = [
+            SimpleNamespace(dz=math.sin(x), theta=(1 - math.cos(x)) / 2, q=np.array([x])) for x in a
+        ]
+        t, q, dz, theta = _parabola(arc, h, 2.0)
+        at = float(q[0])  # the angle it extrapolates to: the path's point there is exact
+        return (
+            math.hypot(dz - math.sin(at), 2 * theta - (1 - math.cos(at))),
+            math.hypot(t[0] - math.cos(at), t[1] - math.sin(at)),
+        )
+
+    (e1, d1), (e2, d2) = errors(0.1), errors(0.05)
+    assert e1 < 1e-3 and 6 < e1 / e2 < 10
+    assert d1 < 1e-2 and d1 / d2 > 3.5
+
+
 def test_the_tangents_inertia_turns_negative_at_eulers_load():
     """A perfect column held on its straight path (its displacement mirror-symmetric about
     the mid-plane, by ties) is stable below Euler's strain and not above: the factor's

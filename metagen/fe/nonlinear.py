@@ -656,9 +656,14 @@ class Problem:
         ``prev``), the one with the smaller residual. On a path that bends (a buckled
         pattern growing on hinges), the secant lags the bend by the last step's angle, and
         its q, a straight line through two states, lands far off the equilibrium; the
-        tangent starts on the path's own direction. Also returns ``prev``'s border (its
+        tangent starts on the path's own direction; the parabola through the last three
+        states (where there are three) follows the bend as well, in the soft mode's
+        amplitude too, which the tangent cannot (the post-buckled tangent is nearly singular
+        along the next mode, and a start off in its amplitude cost the paper's design 7-10
+        damped iterations a step and steps that never grew). Also returns ``prev``'s border (its
         factor's response to the gap, None without a factor), the corrector's first.
-        Counts the winners in ``stats['predictor']`` as arc-secant and arc-tangent."""
+        Counts the winners in ``stats['predictor']`` as arc-secant, arc-tangent and
+        arc-parabola."""
         n = self.T.shape[1]
         cands = [
             (
@@ -686,6 +691,8 @@ class Problem:
                         prev.theta - x[-1] * step,
                     )
                 )
+        if before.before is not None:
+            cands.append(("arc-parabola", *_parabola((before.before, before, prev), ds, weight)))
         res = [self._residual(q, dz, th) for _k, _t, q, dz, th in cands]
         best = int(np.argmin(res)) if math.isfinite(min(res)) else 0
         counts = self.stats.setdefault("predictor", {})
@@ -812,6 +819,26 @@ class Problem:
     def _factor(self, K, dz, theta, f) -> Factor:
         self.stats["factorizations"] += 1
         return factor(self.reduced_tangent(K, dz, theta, f), self._patterns)
+
+
+def _parabola(states, ds: float, weight: float):
+    """The quadratic through three states of a path (oldest first) in its chord length in
+    (dz, weight theta), extrapolated a length ``ds`` past the last: (its unit direction
+    there in (dz, weight theta), q, dz, theta)."""
+    c = [np.array([st.dz, weight * st.theta]) for st in states]
+    s1 = -float(np.hypot(*(c[2] - c[1])))
+    ss = (s1 - float(np.hypot(*(c[1] - c[0]))), s1, 0.0)
+    w, dw = [], []
+    for i, si in enumerate(ss):
+        others = [sj for j, sj in enumerate(ss) if j != i]
+        w.append(math.prod((ds - sj) / (si - sj) for sj in others))
+        dw.append(sum((ds - others[1 - k]) / ((si - sk) * (si - others[1 - k]))
+                      for k, sk in enumerate(others)))  # fmt: skip
+    t = sum(dwi * ci for dwi, ci in zip(dw, c, strict=True))
+    q = sum(wi * st.q for wi, st in zip(w, states, strict=True))
+    dz = sum(wi * st.dz for wi, st in zip(w, states, strict=True))
+    theta = sum(wi * st.theta for wi, st in zip(w, states, strict=True))
+    return t / np.hypot(*t), q, float(dz), float(theta)
 
 
 @dataclass(frozen=True)
