@@ -417,3 +417,18 @@ def test_a_resume_refuses_rows_another_model_made(tmp_path):
     with pytest.raises(ParameterError) as err:
         M.run_sweep(tasks, M.screen_chunk, path, check=M.grid_check(g, 10, 0.06), engine="serial")
     assert "model" in str(err.value)
+
+
+def test_a_local_cluster_runs_one_blas_thread_a_worker():
+    """The workers metagen spawns run one BLAS / OpenMP thread each, whatever the user's own
+    Dask config says (n workers with a machine-wide pool each oversubscribe the cores)."""
+    import os
+
+    dask = pytest.importorskip("dask")
+    from metagen.io.sweep import cluster
+
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": {"OMP_NUM_THREADS": 4}}):
+        with cluster(n_workers=1) as client:
+            got = client.run(os.getenv, "OMP_NUM_THREADS")
+            mkl = client.run(os.getenv, "MKL_NUM_THREADS")
+    assert list(got.values()) == ["1"] and list(mkl.values()) == ["1"]

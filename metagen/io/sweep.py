@@ -257,6 +257,9 @@ def _in_task_order(csv_path: Path, k_at: int, order: dict) -> None:
     write_bytes(csv_path, b"\n".join([lines[0], *body]) + b"\n")
 
 
+ONE_THREAD = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
+
+
 @contextlib.contextmanager
 def _cluster(engine, scheduler, client, n_workers, processes, n_tasks):
     """The Dask client to run on (None: run serially here); one made here is closed here."""
@@ -281,8 +284,16 @@ def _cluster(engine, scheduler, client, n_workers, processes, n_tasks):
         with own:
             yield own
         return
+    import dask
+
     n = n_workers or max(1, min(os.cpu_count() or 1, n_tasks))
+    # one BLAS / OpenMP thread a worker, as one Dask thread each: n workers each running a
+    # pool as large as the machine fight for its cores (the FE tier's factorisations, the
+    # test suite's 274 s against 154 s). Dask's nanny sets this by default; a user's own
+    # Dask config may not, so it is set here for the workers spawned here
+    environ = {**dask.config.get("distributed.nanny.pre-spawn-environ", {}), **ONE_THREAD}
     with (
+        dask.config.set({"distributed.nanny.pre-spawn-environ": environ}),
         _quiet("distributed"),
         LocalCluster(
             n_workers=n,
