@@ -70,7 +70,9 @@ def test_the_surrogate_is_smooth_in_every_variable():
     stepped 1.8x where the notch switched lobes; its replacement does not). A change above
     5 % over 1e-3 is allowed only where it is a slope, not a step: the half-step change is
     half of it (a step would put all of it in one half). Thin hinges are that steep: at a
-    0.29 mm hinge, a 1e-3 change of a widens it 4 %, and k_b follows ~w^3."""
+    0.29 mm hinge, a 1e-3 change of a widens it 4 %, and k_b follows ~w^3. The contact arm r
+    is compared where the walls meet on both sides: where contact first appears (at a tilt
+    near a right angle) the model has no self-contact on the other side, and no arm."""
     rng = np.random.default_rng(3)
     checked = steep = 0
     while checked < 40:
@@ -91,6 +93,8 @@ def test_the_surrogate_is_smooth_in_every_variable():
             except ParameterError:
                 continue
             for const in ("k", "kb", "r"):
+                if const == "r" and any("none" in q.source["r"] for q in (base, half, moved)):
+                    continue  # no contact on one side: r is no constant there (see below)
                 r1 = math.log(getattr(moved, const) / getattr(base, const))
                 r2 = math.log(getattr(half, const) / getattr(base, const))
                 if abs(r1) > math.log(1.05):
@@ -174,7 +178,7 @@ def test_one_record_of_features_feeds_the_design_and_the_batch():
 
 def test_the_shipped_file_is_what_the_sweep_writes(shipped):
     d = json.loads((ROOT / "metagen" / "model" / "surrogate.json").read_text())
-    assert set(d["processes"]) == {"k", "kb", "theta_c", "r"}
+    assert set(d["processes"]) == {"k", "kb"}  # theta_c and r: the contour's geometry
     rep = d["info"]["report"]
     assert d["info"]["designs"]["kb"] - 1 >= 200  # FE-calibrated designs, the anchor aside
     assert rep["designs"]["holdout"] >= 40

@@ -191,6 +191,11 @@ def format_sweep(rep: dict, folder) -> str:
             f"  {name:<8} {h['median']:>15.1%} {h['max']:>7.1%} {h['coverage_90']:>15.0%} "
             f"{loo.get('median', float('nan')):>11.1%} {h['designs']:>8}"
         )
+    for name, h in rep.get("contact_geometry", {}).get("held_out", {}).items():
+        lines.append(
+            f"  {name:<8} {h['median']:>15.3%} {h['max']:>7.3%} {h['coverage_90']:>15.0%} "
+            f"{'(the contour, not fitted)':>20} {h['designs']:>3}"
+        )
     for name, m in rep.get("coarse_vs_default", {}).items():
         lines.append(
             f"  the default mesh moves {name} by {m['median']:.1%} (median), "

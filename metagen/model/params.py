@@ -23,7 +23,7 @@ import numpy as np
 
 from ..design import Design
 from ..errors import ParameterError
-from ..part.features import Features, toothed_rows
+from ..part.features import CONTACT_SAMPLES, Features, contact_rows
 
 MM = 1e-3
 MAX_MODEL_LAYERS = 200  # beams per column the model is solved and tested for (0.15 s at 200)
@@ -214,19 +214,37 @@ def _paper_geometry() -> dict:
             bending=f.bending,
             notch=f.notch,
             closing=f.closing,
+            contact={
+                k: float(v[0]) for k, v in contact_rows(d.a, d.b, d.c, d.pores, d.r_outer).items()
+            },
         )
     return _PAPER_GEOMETRY
+
+
+# the cheap tier's contact construction (CONTACT_SAMPLES moving-wall points) against the FE
+# tier's (4000 points), on the 73 swept designs with a contact angle: theta_c within 2e-5 rad
+# (relative: median 4e-6, worst 3e-4), the arm within 0.56 % (median 0.03 %); as log sds
+CONTACT_SD_ABS_RAD = 2e-5
+CONTACT_SD_REL = 2e-4
+CONTACT_SD_ARM = 3.5e-3
+
+
+def contact_sd(theta_c: np.ndarray) -> np.ndarray:
+    """The log-ratio sd of the cheap tier's theta_c: its sampling of the contour."""
+    return np.hypot(CONTACT_SD_REL, CONTACT_SD_ABS_RAD / np.asarray(theta_c, dtype=float))
 
 
 CALIBRATION_TOLERANCE = {"r_outer": 0.1, "r_inner": 0.1}  # relative: the FE data's radii
 
 
 def constant_rows(g: dict, f: dict) -> dict:
-    """The mapped constants of N designs (arrays) from the surrogate
-    (:mod:`metagen.model.surrogate`): k, k_b, alpha and r (SI, at the paper's Y; both
-    stiffnesses scale with Y), each log-ratio's predictive
-    sd (``sd_k`` ...), whether the contour has teeth, k_b's sd over its prior's
-    (``domain_sd``) and the first reason each design lies outside the FE data ('' inside).
+    """The mapped constants of N designs (arrays): k and k_b from the surrogate
+    (:mod:`metagen.model.surrogate`), alpha and r from the contour's contact geometry
+    (:func:`metagen.part.features.contact_rows`) (SI, at the paper's Y; both stiffnesses
+    scale with Y), each log-ratio's sd (``sd_k`` ...), whether the contour has contact arms
+    whose walls meet (``toothed``) and whether it has teeth at all (``teeth``), k_b's sd
+    over its prior's (``domain_sd``) and the first reason each design lies outside the FE
+    data ('' inside).
 
     ``g``: arrays of a, b, c, pores, layers, pitch_z, r_outer, r_inner; ``f``: their
     geometric measures (:func:`metagen.part.features.feature_rows`; the batch computes them
@@ -244,22 +262,38 @@ def constant_rows(g: dict, f: dict) -> dict:
     for k in SHAPE_FIELDS + ("layers",):
         at_paper &= np.asarray(g[k]) == getattr(d0, k)
     ratio = {n: np.where(at_paper, 1.0, np.exp(m)) for n, (m, _) in pred.items()}
-    toothed = toothed_rows(g["a"], g["b"], g["c"], g["r_outer"])
-    theta_c = (0.5 * math.pi - 2.0 * PAPER_ALPHA) * ratio["theta_c"]
-    alpha = 0.5 * (0.5 * math.pi - np.minimum(theta_c, 0.5 * math.pi - 1e-3))
-    # no teeth: no contact arms, so no self-contact the model can place (alpha at its floor)
-    alpha = np.where(toothed, alpha, MODEL_LIMITS["alpha"][0])
+    # theta_c and r are the contour's own geometry, the FE tier's construction (no process:
+    # a Gaussian process of it was off by a factor 760 where teeth nearly touch)
+    geo, c0 = contact_rows(g["a"], g["b"], g["c"], g["pores"], g["r_outer"]), paper["contact"]
+    meets = np.isfinite(geo["theta_c"])
+    theta_ratio = np.where(at_paper | ~meets, 1.0, np.nan_to_num(geo["theta_c"] / c0["theta_c"]))
+    arm_ratio = np.where(at_paper | ~meets, 1.0, np.nan_to_num(geo["arm_mm"] / c0["arm_mm"]))
+    theta_c = (0.5 * math.pi - 2.0 * PAPER_ALPHA) * theta_ratio
+    # within the model's range: a tilt below 2e-6 rad (teeth that all but touch) is taken as
+    # 2e-6, contact at the onset either way
+    alpha = np.clip(
+        0.5 * (0.5 * math.pi - np.minimum(theta_c, 0.5 * math.pi - 1e-3)),
+        *MODEL_LIMITS["alpha"][:2],
+    )
+    # no teeth, or walls that never meet: no self-contact the model can place (alpha at its
+    # floor)
+    alpha = np.where(meets, alpha, MODEL_LIMITS["alpha"][0])
     out = {
         "k": PAPER_K * ratio["k"],
         "kb": PAPER_KB * ratio["kb"],
         "alpha": alpha,
-        "r": np.asarray(g["c"], dtype=float) * MM * (PAPER_R_MM / d0.c) * ratio["r"],
-        "toothed": toothed,
+        "r": PAPER_R_MM * MM * arm_ratio,
+        "toothed": meets,  # contact arms whose walls meet (the model's self-contact)
+        "teeth": geo["toothed"],
         "domain_sd": sur.domain_sd(X),
         "at_paper": at_paper,
     }
     for n, (_, sd) in pred.items():
         out[f"sd_{n}"] = np.where(at_paper, 0.0, sd)
+    out["sd_theta_c"] = np.where(
+        at_paper | ~meets, 0.0, contact_sd(np.where(meets, geo["theta_c"], 1.0))
+    )
+    out["sd_r"] = np.where(at_paper | ~meets, 0.0, CONTACT_SD_ARM)
     far = np.full(len(X), "", dtype=object)
     for key, tol in CALIBRATION_TOLERANCE.items():
         v, r = np.asarray(g[key], dtype=float), getattr(d0, key)
@@ -310,13 +344,25 @@ def surrogate_text(name: str, sd: float) -> str:
     )
 
 
+def contact_text(name: str, sd: float) -> str:
+    from .surrogate import Z90
+
+    what = "tilt at first contact" if name == "theta_c" else "arm at first contact"
+    return (
+        f"contour geometry: the walls' {what} as the beam turns rigidly about its hinge (the "
+        f"FE tier's construction, its moving wall on {CONTACT_SAMPLES} points), scaled by the "
+        f"paper's design's, 90 % band x/ {math.exp(Z90 * sd):.3f}"
+    )
+
+
 def params_from_design(design: Design, youngs: float | None = None) -> ModelParams:
-    """The model for a design: n, l, a0 and the radii taken directly; k, k_b, r, alpha from
-    the surrogate (:func:`constant_rows`: Gaussian processes over the design's geometric
-    measures, fitted to coarse-mesh FE calibrations over the whole search domain), each with
-    its predictive sd in ``source["uncertainty_sd"]`` (of the log-ratio). k and k_b scale
-    with Y. A contour without teeth has no contact arms: alpha is the model's floor, so the
-    column reaches no self-contact, and the source says why.
+    """The model for a design: n, l, a0 and the radii taken directly; k and k_b from the
+    surrogate (:func:`constant_rows`: Gaussian processes over the design's geometric
+    measures, fitted to coarse-mesh FE calibrations over the whole search domain), alpha and
+    r from the contour's contact geometry (the FE tier's construction), each with its sd in
+    ``source["uncertainty_sd"]`` (of the log-ratio). k and k_b scale with Y. A contour
+    without teeth, or with teeth whose walls never meet, has no contact arms: alpha is the
+    model's floor, so the column reaches no self-contact, and the source says why.
 
     Exact at the paper's design by construction (its constants are the paper's); a design
     outside the FE data is labelled an extrapolation by :func:`extrapolation`.
@@ -334,15 +380,15 @@ def params_from_design(design: Design, youngs: float | None = None) -> ModelPara
     src = {
         "k": surrogate_text("k", sd["k"]) if mapped else "paper",
         "kb": surrogate_text("kb", sd["kb"]) if mapped else "paper",
-        "alpha": surrogate_text("theta_c", sd["theta_c"]) if mapped else "paper",
-        "r": surrogate_text("r", sd["r"]) if mapped else "paper",
+        "alpha": contact_text("theta_c", sd["theta_c"]) if mapped else "paper",
+        "r": contact_text("r", sd["r"]) if mapped else "paper",
         "youngs": "paper" if youngs is None else "override",
         "extrapolation": [why] if why else [],
     }
     if mapped:
         src["uncertainty_sd"] = sd
     if not bool(rows["toothed"][0]):
-        src["alpha"] = src["r"] = NO_TEETH
+        src["alpha"] = src["r"] = NO_MEETING if bool(rows["teeth"][0]) else NO_TEETH
     try:
         return ModelParams(
             n=design.pores,
@@ -358,8 +404,13 @@ def params_from_design(design: Design, youngs: float | None = None) -> ModelPara
         raise _mapping_error(exc, values, y, youngs is not None) from exc
 
 
+NO_MEETING = (
+    "contour geometry: none, its teeth's walls do not meet for any tilt of the beam below a "
+    "right angle, so no contact arms; alpha is the model's floor and the column reaches no "
+    "self-contact it can place"
+)
 NO_TEETH = (
-    "surrogate: none, the contour has no teeth between its lobes and the beams' middles, so "
+    "contour geometry: none, the contour has no teeth between its lobes and the beams' middles, so "
     "no contact arms; alpha is the model's floor and the column reaches no self-contact it "
     "can place"
 )

@@ -333,8 +333,9 @@ def contact_reason(theta_c: float, db: float, at: float) -> str:
     if theta_c >= NO_TEETH_THETA_C:
         return (
             "no self-contact: the contour has no teeth between its lobes and the beams' "
-            "middles, so no contact arms, and the model's self-contact needs them (the walls "
-            "would meet only as the pore closes flat)"
+            "middles (or teeth whose walls never meet below a right angle of tilt), so no "
+            "contact arms, and the model's self-contact needs them (the walls would meet "
+            "only as the pore closes flat)"
         )
     if math.isfinite(at):
         return (

@@ -1,6 +1,6 @@
 """The cheap tier's constants with their uncertainty: Gaussian-process regression on FE data.
 
-Each constant the spring model needs (k, k_b, theta_c, r) is the paper's times exp(y), y the
+The spring model's stiffnesses k and k_b are each the paper's times exp(y), y the
 log-ratio of the FE tier's value for the design to its value for the paper's design (the
 anchoring of ``--constants fe-anchored``). y is a Gaussian process over the design's
 geometric measures (:class:`metagen.part.features.Features`, all smooth in the design):
@@ -11,6 +11,11 @@ the mean a power law in the measures (least squares, the physics: k follows the 
 axial compliance, k_b the hinges' w^3), the GP the rest. Its predictive standard deviation
 is the surrogate's own uncertainty: small near FE data, growing to the prior's away from
 it, so a design far from the data says so by its band, not by a flag alone.
+
+The contact constants theta_c and r are not fitted: the FE tier measures them on the contour
+alone (:func:`metagen.fe.contact.contact_geometry`), so the cheap tier computes the same
+construction (:func:`metagen.part.features.contact_rows`). A process fitted to them was
+off by a factor 760 on a held-out design whose teeth nearly touch (theta_c near 0).
 
 The fitted processes (training inputs, targets, hyperparameters) are package data
 (``surrogate.json``, written by :mod:`metagen.search.surrogate_fit` from the FE sweep's CSV,
@@ -31,15 +36,13 @@ import numpy as np
 
 # the inputs x, each relative to the paper's design (zero there); see :func:`inputs`
 INPUTS = ("compliance", "bending", "closing", "pitch", "a", "b", "c", "pores", "layers")
-CONSTANTS = ("k", "kb", "theta_c", "r")
+CONSTANTS = ("k", "kb")  # theta_c and r are the contour's geometry (params.constant_rows)
 # the mean's power law: the measures that control each constant (the fitted mapping's,
 # with k_b's stepping notch measure replaced by the smooth w^3 measure and the throat);
 # the process takes every input
 MEAN_INPUTS = {
     "k": ("compliance", "bending", "closing"),
     "kb": ("bending", "closing", "pitch", "a"),
-    "theta_c": ("closing",),
-    "r": ("closing",),
 }
 Z90 = 1.6448536269514722  # the two-sided 90 % band of a normal: +- Z90 sigma
 SQRT5 = math.sqrt(5.0)

@@ -153,18 +153,137 @@ def toothed_rows(a, b, c, r_outer, samples: int = TEETH_SAMPLES) -> np.ndarray:
     (:func:`metagen.fe.contact.contact_geometry` measures the arms where they exist)."""
     a, b, c, R = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (a, b, c, r_outer))
     a, b, c, R = np.broadcast_arrays(a, b, c, R)
-    u = np.linspace(0.0, 0.5 * math.pi, samples)
-    cos4, cos8, cu, su = np.cos(4.0 * u), np.cos(8.0 * u), np.cos(u), np.sin(u)
-    nq = int((u <= 0.25 * math.pi).sum())
+    grid = _QuarterGrid(samples)
     out = np.zeros(len(a), dtype=bool)
     for lo in range(0, len(a), 512):
         sl = slice(lo, lo + 512)
-        A, B, C, RR = (v[sl, None] for v in (a, b, c, R))
-        s = C * ((1.0 - (A + B)) + A * cos4 + B * cos8)  # s_of_u on the fixed grid
-        x, y = s * cu, s * su
-        i_h = np.argmax(x, axis=1)  # the surface's arc R atan(x / R) peaks where x does
-        rad2 = (RR * np.arctan(x / RR)) ** 2 + (y * RR) ** 2 / (RR * RR + x * x)
-        ia = np.argmin(rad2[:, :nq], axis=1)
-        ib = nq + np.argmin(rad2[:, nq:], axis=1)
-        out[sl] = (ia > 0) & (ia < i_h) & (i_h < ib) & (ib < samples - 1)
+        out[sl] = grid.landmarks(a[sl, None], b[sl, None], c[sl, None], R[sl, None])[-1]
     return out
+
+
+class _QuarterGrid:
+    """The quarter contour's fixed parameter grid (u in [0, pi/2]) and its trigonometry."""
+
+    def __init__(self, samples: int):
+        self.samples = samples
+        u = np.linspace(0.0, 0.5 * math.pi, samples)
+        self.cos4, self.cos8, self.cu, self.su = np.cos(4 * u), np.cos(8 * u), np.cos(u), np.sin(u)
+        self.nq = int((u <= 0.25 * math.pi).sum())
+
+    def landmarks(self, A, B, C, RR):
+        """Rows' unrolled outer-surface points (X, Z), the hinge's index i_h (where X
+        peaks, the lobe's closest approach to the beam's mid-line), the teeth's ia and ib
+        (the innermost points on either side of the lobe) and whether both teeth lie
+        strictly between the lobe's tip and the beams' middles."""
+        s = C * ((1.0 - (A + B)) + A * self.cos4 + B * self.cos8)  # s_of_u on the grid
+        x, y = s * self.cu, s * self.su
+        X, Z = RR * np.arctan(x / RR), y * RR / np.hypot(RR, x)  # surface_points, rho = R
+        i_h = np.argmax(X, axis=1)
+        rad2 = X * X + Z * Z
+        ia = np.argmin(rad2[:, : self.nq], axis=1)
+        ib = self.nq + np.argmin(rad2[:, self.nq :], axis=1)
+        toothed = (ia > 0) & (ia < i_h) & (i_h < ib) & (ib < self.samples - 1)
+        return X, Z, i_h, ia, ib, toothed
+
+
+CONTACT_SAMPLES = 500  # the moving wall's points in the bisection (the FE tier: 4000)
+CONTACT_BISECTIONS = 22  # halvings of the right angle: the tilt to 4e-7 rad
+_WALL_GRID = 1024  # the facing wall's radius tabulated on this many angles
+END_WINDOW = 64  # points of the moving wall's end by the hinge kept at full resolution
+
+
+def contact_rows(a, b, c, pores, r_outer, samples: int = CONTACT_SAMPLES) -> dict:
+    """The contact tilt theta_c (rad) and arm r (mm) of N contours, vectorised: the
+    construction of :func:`metagen.fe.contact.contact_geometry` (the vertical beam's wall
+    turned rigidly about its hinge until it first crosses the horizontal beam's, on the
+    unrolled outer surface; the walls near the hinge left out), with the facing wall's
+    radius tabulated on a uniform grid of angles about the pore's centre and the arm taken
+    at the deepest point across at first contact. NaN where the contour has no teeth or the
+    walls do not meet below a right angle; ``toothed``: :func:`toothed_rows`. theta_c within
+    2e-5 rad and r within 0.6 % of the FE tier's 4000-point construction at the default
+    ``samples`` (tests/test_contact_rows.py)."""
+    a, b, c, n, R = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (a, b, c, pores, r_outer))
+    a, b, c, n, R = np.broadcast_arrays(a, b, c, n, R)
+    theta = np.full(len(a), np.nan)
+    arm = np.full(len(a), np.nan)
+    toothed = np.zeros(len(a), dtype=bool)
+    quarter = _QuarterGrid(TEETH_SAMPLES)
+    for lo in range(0, len(a), 128):
+        rows = np.arange(lo, min(lo + 128, len(a)))
+        X, Z, i_h, ia, ib, has = quarter.landmarks(*(v[rows, None] for v in (a, b, c, R)))
+        toothed[rows] = has
+        if not has.any():
+            continue
+        rows = rows[has]
+        w = _Walls(X[has], Z[has], i_h[has], ia[has], ib[has], R[rows] * math.pi / n[rows], samples)
+        lo_t, hi_t = np.zeros(len(rows)), np.full(len(rows), 0.5 * math.pi)
+        meets = (w.depth(hi_t)[0] > 0.0).any(axis=1)
+        for _ in range(CONTACT_BISECTIONS):
+            mid = 0.5 * (lo_t + hi_t)
+            crossed = (w.depth(mid)[0] > 0.0).any(axis=1)
+            hi_t, lo_t = np.where(crossed, mid, hi_t), np.where(crossed, lo_t, mid)
+        dep, mx, mz = w.depth(hi_t)
+        deepest = np.argmax(dep, axis=1)[:, None]
+        r_arm = np.hypot(
+            np.take_along_axis(mx, deepest, 1)[:, 0] - w.hx,
+            np.take_along_axis(mz, deepest, 1)[:, 0] - w.hz,
+        )
+        theta[rows] = np.where(meets, hi_t, np.nan)
+        arm[rows] = np.where(meets, r_arm, np.nan)
+    return {"theta_c": theta, "arm_mm": arm, "toothed": toothed}
+
+
+class _Walls:
+    """Toothed rows' two walls for :func:`contact_rows`: the landmarks (hinge, teeth) and
+    the facing wall on the FE tier's 4000 points, the moving wall (which the bisection
+    turns) on every stride-th of them plus the END_WINDOW next to its end by the hinge."""
+
+    def __init__(self, X, Z, i_h, ia, ib, hx, samples):
+        idx = np.arange(X.shape[1])[None, :]
+        self.hx, self.hz = hx, np.take_along_axis(Z, i_h[:, None], 1)[:, 0]
+        rad = np.hypot(X, Z)
+        dist = np.hypot(X - self.hx[:, None], Z - self.hz[:, None])
+        near = 0.5 * np.minimum(
+            np.take_along_axis(dist, ia[:, None], 1), np.take_along_axis(dist, ib[:, None], 1)
+        )
+        moving = (idx <= i_h[:, None]) & (dist > near)
+        fixed = (idx > i_h[:, None]) & (dist > near)
+        # the facing wall r(angle) about the pore's centre on a uniform grid of angles
+        ang = np.arctan2(Z, X)
+        self.amin = np.where(fixed, ang, np.inf).min(axis=1)
+        self.amax = np.where(fixed, ang, -np.inf).max(axis=1)
+        grid = self.amin[:, None] + (self.amax - self.amin)[:, None] * np.linspace(
+            0.0, 1.0, _WALL_GRID
+        )
+        self.wall = np.empty_like(grid)
+        for i in range(len(X)):  # a sort and an interpolation a row: a global sort was 4x slower
+            af, rf = ang[i, fixed[i]], rad[i, fixed[i]]
+            o = np.argsort(af)
+            self.wall[i] = np.interp(grid[i], af[o], rf[o])
+        # the moving wall (up to the hinge) on every stride-th point, and on every point
+        # next to its end by the hinge (the walls left out there), where it mostly first
+        # meets the facing wall: strided, that end missed the contact by up to 0.01 rad
+        stride = max(1, X.shape[1] // samples)
+        cols = np.arange(0, int(i_h.max()) + 1, stride)[None, :].repeat(len(X), 0)
+        end = np.where(moving, idx, 0).max(axis=1)
+        ends = np.clip(end[:, None] - np.arange(END_WINDOW), 0, X.shape[1] - 1)
+        cols = np.concatenate([cols, ends], axis=1)
+        self.dX = np.take_along_axis(X, cols, 1) - self.hx[:, None]
+        self.dZ = np.take_along_axis(Z, cols, 1) - self.hz[:, None]
+        self.moving = np.take_along_axis(moving, cols, 1)
+
+    def depth(self, t):
+        """How far each moving point lies beyond the facing wall at tilts t (-inf where it
+        is not over the wall), and the turned points."""
+        ct, st = np.cos(t)[:, None], np.sin(t)[:, None]
+        mx = self.hx[:, None] + ct * self.dX + st * self.dZ
+        mz = self.hz[:, None] - st * self.dX + ct * self.dZ
+        am, rm = np.arctan2(mz, mx), np.hypot(mx, mz)
+        amin, amax = self.amin[:, None], self.amax[:, None]
+        over = self.moving & (am >= amin) & (am <= amax)
+        g = (am - amin) / (amax - amin) * (_WALL_GRID - 1)
+        g0 = np.clip(np.floor(np.nan_to_num(g)).astype(np.intp), 0, _WALL_GRID - 2)
+        f = g - g0
+        r = np.take_along_axis(self.wall, g0, 1) * (1.0 - f)
+        r += np.take_along_axis(self.wall, g0 + 1, 1) * f
+        return np.where(over, rm - r, -np.inf), mx, mz

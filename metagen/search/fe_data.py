@@ -296,6 +296,12 @@ def sweep_and_fit(
         },
         "leave_one_out": sf.leave_one_out(sur),
         "held_out": sf.measure(sur, held, anchor),
+        # theta_c and r are not fitted: the cheap tier's contour construction against the FE
+        # tier's, on the held-out and on the training designs
+        "contact_geometry": {
+            "held_out": sf.contact_measure(held),
+            "fitted": sf.contact_measure(train),
+        },
         "seconds": time.perf_counter() - t0,
     }
     default = folder / "holdout-default.csv"

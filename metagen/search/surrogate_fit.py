@@ -62,17 +62,12 @@ def feature_table(designs: Sequence[Design]) -> dict:
 
 
 def targets(row: dict, anchor: dict) -> dict:
-    """ln(FE(design) / FE(paper's design)) of each constant the row has (r: the arm over c,
-    as the mapping scales it)."""
+    """ln(FE(design) / FE(paper's design)) of each fitted constant the row has."""
     out = {}
     k, kb = _num(row, "fe_k_N_per_m"), _num(row, "fe_kb_N_m")
     if k and kb:
         out["k"] = math.log(k / anchor["k"])
         out["kb"] = math.log(kb / anchor["kb"])
-    th, arm = _num(row, "fe_theta_c_rad"), _num(row, "fe_arm_radius_mm")
-    if th and arm:
-        out["theta_c"] = math.log(th / anchor["theta_c"])
-        out["r"] = math.log((arm / float(row["c"])) / (anchor["r_mm"] / Design().c))
     return out
 
 
@@ -190,6 +185,35 @@ def measure(sur: Surrogate, rows: Sequence[dict], anchor: dict) -> dict:
             "coverage_90": float(inside.mean()),
             "band_median_factor": float(np.median(np.expm1(Z90 * sd))),
         }
+    return out
+
+
+def contact_measure(rows: Sequence[dict]) -> dict:
+    """The cheap tier's contact geometry (:func:`metagen.part.features.contact_rows`, not a
+    fit) against the FE tier's on ``rows`` with an FE contact angle: errors as factors,
+    and the share inside its stated 90 % band (:func:`metagen.model.params.contact_sd`);
+    also whether the two agree on which designs have no contact."""
+    from ..model.params import CONTACT_SD_ARM, contact_sd
+    from ..part.features import contact_rows
+
+    rows = [r for r in rows if not r.get("fe_error")]
+    g = {k: np.array([float(r[k]) for r in rows]) for k in ("a", "b", "c", "pores")}
+    geo = contact_rows(g["a"], g["b"], g["c"], g["pores"], Design().r_outer)
+    fe_th = np.array([_num(r, "fe_theta_c_rad") or np.nan for r in rows])
+    fe_arm = np.array([_num(r, "fe_arm_radius_mm") or np.nan for r in rows])
+    has = np.isfinite(fe_th)
+    out = {}
+    for name, got, fe, sd in (
+        ("theta_c", geo["theta_c"], fe_th, contact_sd(geo["theta_c"])),
+        ("r", geo["arm_mm"], fe_arm, np.full(len(rows), CONTACT_SD_ARM)),
+    ):
+        e = np.log(got[has] / fe[has])
+        out[name] = {
+            **_factor_errors(e),
+            "coverage_90": float(np.mean(np.abs(e) <= Z90 * sd[has])) if has.any() else None,
+            "band_median_factor": float(np.median(np.expm1(Z90 * sd[has]))) if has.any() else None,
+        }
+    out["theta_c"]["same_none"] = bool(np.array_equal(has, np.isfinite(geo["theta_c"])))
     return out
 
 

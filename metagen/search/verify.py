@@ -126,16 +126,14 @@ def fe_points(designs: list[Design], level: str = LEVEL) -> list[tuple]:
     ref = fe_calibration(Design(), level, cached_only=True)
     if ref is None:
         return []
-    r0, c0 = ref[0].result, ref[0].contact
+    r0 = ref[0].result
     out = []
     for d in designs:
         found = fe_calibration(d, level, cached_only=True)
         if found is None:
             continue
-        res, contact = found[0].result, found[0].contact
+        res = found[0].result
+        # the stiffnesses only: theta_c and r are the contour's geometry, not fitted
         y = {"k": math.log(res.k_N_per_m / r0.k_N_per_m), "kb": math.log(res.kb_N_m / r0.kb_N_m)}
-        if contact is not None and c0 is not None:
-            y["theta_c"] = math.log(contact.theta_c / c0.theta_c)
-            y["r"] = math.log((contact.arm_radius_mm / d.c) / (c0.arm_radius_mm / Design().c))
         out.append((surrogate_inputs(d), y))
     return out
