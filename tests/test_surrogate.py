@@ -204,3 +204,24 @@ def test_conditioning_on_new_fe_points_moves_the_surrogate_there_only():
     assert after.source["uncertainty_sd"]["kb"] < before.source["uncertainty_sd"]["kb"]
     assert abs(math.log(far_after.kb / far.kb)) < 0.25 * 0.7  # a design far from it
     assert params_from_design(d).kb == before.kb  # the shipped surrogate again
+
+
+def test_every_band_carries_the_coarse_datas_own_error(shipped):
+    """The surrogate is fitted on coarse-mesh ratios and a print is the converged part: the
+    k and k_b bands add the coarse data's error against the default mesh (the shipped
+    mesh_sd is what the held-out CSVs give), and with it the band holds the default-mesh
+    value of every one of the 12 held-out designs for k_b (9 of 12 without it)."""
+    anchors = (shipped.info["anchor"], shipped.info["anchor_default"])
+    held, default = _rows("holdout.csv"), _rows("holdout-default.csv")
+    mesh = sf.mesh_term(held, default, anchors)
+    assert mesh == pytest.approx(shipped.info["mesh_sd"], rel=1e-12)
+    got = sf.measure_against(shipped, default, anchors[1], mesh)
+    for c, stated in shipped.info["report"]["held_out_default"].items():
+        assert got[c] == pytest.approx(stated, rel=1e-9)
+    assert got["kb"]["coverage_90"] < 0.85 <= got["kb"]["coverage_90_with_mesh"]
+    from metagen.model.params import surrogate_inputs
+
+    d = Design(a=-0.25, b=0.2, c=4.2, pitch_z=12.0, pores=7, layers=3)
+    sd = shipped.processes["kb"].predict(surrogate_inputs(d)[None, :])[1][0]
+    got_sd = params_from_design(d).source["uncertainty_sd"]["kb"]
+    assert got_sd == pytest.approx(math.hypot(sd, mesh["kb"]), rel=1e-9)

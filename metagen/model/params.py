@@ -288,8 +288,11 @@ def constant_rows(g: dict, f: dict) -> dict:
         "domain_sd": sur.domain_sd(X),
         "at_paper": at_paper,
     }
+    # the process's sd and the coarse data's own error against the default mesh (a print is
+    # the converged part, the data coarse; surrogate_fit.mesh_term)
+    mesh = sur.info.get("mesh_sd", {})
     for n, (_, sd) in pred.items():
-        out[f"sd_{n}"] = np.where(at_paper, 0.0, sd)
+        out[f"sd_{n}"] = np.where(at_paper, 0.0, np.hypot(sd, mesh.get(n, 0.0)))
     out["sd_theta_c"] = np.where(
         at_paper | ~meets, 0.0, contact_sd(np.where(meets, geo["theta_c"], 1.0))
     )

@@ -307,8 +307,13 @@ def sweep_and_fit(
     default = folder / "holdout-default.csv"
     if default.exists():
         say("fe sweep: the paper's design at the default mesh (the anchored convergence)")
-        report["coarse_vs_default"] = sf.mesh_change(
-            held, rows_of(default), (anchor, anchor_of("default"))
+        anchors = (anchor, anchor_of("default"))
+        report["coarse_vs_default"] = sf.mesh_change(held, rows_of(default), anchors)
+        # the coarse data's own error, added to every band (params.constant_rows)
+        sur.info["mesh_sd"] = sf.mesh_term(held, rows_of(default), anchors)
+        sur.info["anchor_default"] = anchors[1]
+        report["held_out_default"] = sf.measure_against(
+            sur, rows_of(default), anchors[1], sur.info["mesh_sd"]
         )
     (folder / "surrogate.json").write_text(json.dumps(sf.to_dict(sur, report)))
     return report

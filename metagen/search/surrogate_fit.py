@@ -263,6 +263,45 @@ def to_dict(sur: Surrogate, report: dict | None = None) -> dict:
     }
 
 
+def mesh_term(coarse: Sequence[dict], default: Sequence[dict], anchors: tuple[dict, dict]) -> dict:
+    """The coarse data's own error as a log sd, for each fitted constant: the root mean
+    square of ln(anchored ratio at the default mesh / at the coarse mesh) over the designs
+    with both (the surrogate is fitted on coarse ratios; a print is the converged part's).
+    One number a constant, not a per-design one: 12 designs do not say how it varies."""
+    by_key = {r["key"]: r for r in coarse}
+    out = {}
+    for col, name in (("fe_k_N_per_m", "k"), ("fe_kb_N_m", "kb")):
+        scale = anchors[0][name] / anchors[1][name]  # coarse paper / default paper
+        logs = [
+            math.log(float(r[col]) / float(by_key[r["key"]][col]) * scale)
+            for r in default
+            if r.get(col) and by_key.get(r["key"], {}).get(col)
+        ]
+        if logs:
+            out[name] = float(np.sqrt(np.mean(np.square(logs))))
+    return out
+
+
+def measure_against(sur: Surrogate, rows: Sequence[dict], anchor: dict, extra: dict) -> dict:
+    """The 90 % band's coverage on ``rows`` (e.g. the default-mesh held-out designs,
+    anchored to the paper's design at that mesh), with the process's sd alone and with the
+    ``extra`` log sd added in quadrature (the mesh term)."""
+    X, ys = dataset(rows, anchor, with_anchor=False)
+    out = {}
+    for c, p in sur.processes.items():
+        ix, y = ys[c]
+        if not len(y):
+            continue
+        mean, sd = p.predict(X[ix])
+        wide = np.hypot(sd, extra.get(c, 0.0))
+        out[c] = {
+            **_factor_errors(mean - y),
+            "coverage_90": float(np.mean(np.abs(mean - y) <= Z90 * sd)),
+            "coverage_90_with_mesh": float(np.mean(np.abs(mean - y) <= Z90 * wide)),
+        }
+    return out
+
+
 def mesh_change(
     coarse: Sequence[dict],
     default: Sequence[dict],
