@@ -229,10 +229,21 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
     assert got == pytest.approx(data["compression"]["stress_over_Y"], rel=1e-8)
     for name in ("fe_compression", "fe_compression_clamped", "fe_torsion"):
         assert (folder / f"{name}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    # a repeat is read from the cache
+    # a repeat is read from the cache, and keeps the charts it drew (no drawing at all)
+    import metagen.io.rheometer_fe as io_fe
+
+    pngs = {p.name: p.read_bytes() for p in folder.glob("*.png")}
+    drawn = []
+    real = io_fe.charts
+    monkeypatch.setattr(io_fe, "charts", lambda d: drawn.append(1) or real(d))
     again = json.loads(runner.invoke(app, args).output)
     assert again["cached"] is True and again["seconds"] < 1.0
     assert again["torsion"] == data["torsion"]
+    assert drawn == [] and {p.name: p.read_bytes() for p in folder.glob("*.png")} == pngs
+    # a chart changed on disk is drawn again, the same as before
+    (folder / "fe_torsion.png").write_bytes(b"not the chart")
+    assert runner.invoke(app, args).exit_code == 0
+    assert drawn == [1] and {p.name: p.read_bytes() for p in folder.glob("*.png")} == pngs
 
 
 @pytest.mark.slow
@@ -441,7 +452,8 @@ def test_the_onset_law_is_fitted_on_the_twists_first_rise_only():
         0.7 * math.sqrt(0.004)
     )
     assert 0.025 <= peak["reverses_at_delta"] <= 0.025 + 0.05 / 200 + 1e-12
-    assert R.twist_peak(d, 0.7 * np.sqrt(np.maximum(d - 0.005, 0.0)))["reverses_at_delta"] is None
+    rise = R.twist_peak(d, 0.7 * np.sqrt(np.maximum(d - 0.005, 0.0)))
+    assert rise["reverses_at_delta"] is None and rise["at_last_state"] and not peak["at_last_state"]
     assert R.twist_fit(d, np.zeros_like(d)) is None and R.twist_peak(d, np.zeros_like(d)) is None
 
 

@@ -21,7 +21,7 @@ def _fe_settings(
     import math
 
     from ..errors import ParameterError
-    from ..fe.rheometer import TORSION_DELTAS, Settings
+    from ..fe.rheometer_settings import TORSION_DELTAS, Settings
 
     if not (math.isfinite(imperfection) and 0.0 <= imperfection <= 0.5):
         raise ParameterError("--imperfection", imperfection, "0 .. 0.5 (of the thinnest hinge)")
@@ -103,6 +103,11 @@ def _peak_row(peak: dict | None) -> list:
     """The torque-free twist's first peak, where the onset's square-root law ends."""
     if not peak:
         return []
+    if peak.get("at_last_state"):
+        last = (
+            f"rises to {peak['twist_rad']:+.4f} rad by delta = {peak['delta']:.4f}, the last state"
+        )
+        return [("", last)]
     text = f"peaks at {peak['twist_rad']:+.4f} rad at delta = {peak['delta']:.4f} (fit before it)"
     if peak.get("reverses_at_delta") is not None:
         text += f", then turns back: the sign changes by delta = {peak['reverses_at_delta']:.4f}"
@@ -142,7 +147,7 @@ def run_fe(
                 progress=lambda f, stage: update(f),
                 experiments=chosen,
             )
-        from ..fe.rheometer import TORSION_DELTAS
+        from ..fe.rheometer_settings import TORSION_DELTAS
 
         for d in TORSION_DELTAS:
             if d >= settings.delta_max:

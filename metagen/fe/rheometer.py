@@ -38,10 +38,10 @@ from scipy.spatial import cKDTree
 
 from ..design import Design
 from .elasticity import Assembler
-from .errors import FEError, FESolveError
+from .errors import FESolveError
 from .geometry import REDUCED, FEMesh, MeshSize, mesh_design
 from .hyper import Hyperelastic
-from .material import RESIN, Material
+from .material import Material
 from .nonlinear import (
     CUT,
     GROW,
@@ -56,68 +56,18 @@ from .nonlinear import (
     stability_note,
 )
 from .results import LEVELS
+from .rheometer_settings import (  # noqa: F401 - re-exported
+    DOMAINS,
+    RHEOMETER_VERSION,
+    SEEDS,
+    TORSION_DELTAS,
+    TORSION_PHIS,
+    Settings,
+)
 from .solve import ANTI, MIRROR, Conditions, Constrained, Frames, buckling, compression
 
-# 2: the imperfection's sign fixed; 3: the wedge's ring rotations over a period, the contact
-# gap without the cuts' own faces; 4: the torque-free compression seeded with its own mode
-RHEOMETER_VERSION = 4
-TORSION_DELTAS = (0.005, 0.03, 0.06, 0.10)
-TORSION_PHIS = (0.025, 0.05, 0.075, 0.1)  # rad, the torsion's recorded angles
 _FLIP = [0, 2, 1, 3, 6, 5, 4, 7, 9, 8]  # a tet's nodes reordered after a reflection
-DOMAINS = {
-    "wedge": "pi/n wedge, full height, half-turn symmetric (C2) cuts",
-    "sector": "2 pi/n sector, full height, cyclic cuts (both twist families)",
-}
-SEEDS = ("odd", "even", "both")
 _MZ = np.diag([1.0, 1.0, -1.0])  # the mirror at mid-height (about z_mid)
-
-
-@dataclass(frozen=True)
-class Settings:
-    """What a nonlinear run does. ``imperfection``: the seeded mode's largest displacement
-    over the thinnest hinge; ``delta_max``: where compression stops without contact."""
-
-    level: str = "coarse"
-    imperfection: float = 0.05
-    delta_max: float = 0.2
-    torsion_deltas: tuple = TORSION_DELTAS
-    phi_max: float = 0.1
-    phis: tuple = TORSION_PHIS  # the torsion's recorded angles up to phi_max
-    first_step: float = 0.002
-    largest_step: float = 0.01
-    material: Material = RESIN
-    domain: str = "wedge"  # or "sector": the 2 pi / n cyclic sector, both twist families
-    seed: str = "odd"  # the seeded twist family: odd or even about mid-height, or both
-
-    def __post_init__(self):
-        if self.level not in LEVELS:
-            raise FEError(f"unknown mesh level {self.level!r}: expected one of {', '.join(LEVELS)}")
-        if not (0.0 <= self.imperfection <= 0.5):
-            raise FEError(f"imperfection {self.imperfection!r}: expected 0 .. 0.5 of the hinge")
-        if not (0.0 < self.delta_max < 0.5):
-            raise FEError(f"delta_max {self.delta_max!r}: expected 0 .. 0.5")
-        if not (0.0 < self.phi_max <= 0.5) or not all(0.0 < p <= self.phi_max for p in self.phis):
-            raise FEError(
-                f"phi_max {self.phi_max!r}, phis {self.phis!r}: expected 0 < phis <= phi_max <= 0.5"
-            )
-        for d in self.torsion_deltas:
-            if not (0.0 <= d <= self.delta_max):
-                raise FEError(f"torsion pre-compression {d!r}: expected 0 .. delta_max")
-        if self.domain not in DOMAINS:
-            raise FEError(f"domain {self.domain!r}: expected one of {', '.join(DOMAINS)}")
-        if self.seed not in SEEDS:
-            raise FEError(f"seeded mode {self.seed!r}: expected one of {', '.join(SEEDS)}")
-        if self.domain == "wedge" and self.seed != "odd":
-            raise FEError(
-                f"seeded mode {self.seed!r} on the wedge: its half-turn cuts hold only the "
-                "twist family odd about mid-height; seed the even one on the sector"
-            )
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["torsion_deltas"] = list(self.torsion_deltas)
-        d["phis"] = list(self.phis)
-        return d
 
 
 # --------------------------------------------------------------------------- the domain

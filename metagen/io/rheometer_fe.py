@@ -5,6 +5,7 @@ written."""
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 from pathlib import Path
@@ -143,10 +144,46 @@ def charts(data: dict) -> dict[str, bytes]:
     return out
 
 
+CHARTS_VERSION = 1  # raise when charts() draws differently
+_CHART_INPUTS = ("compression", "compression_clamped", "torsion", "spring_model", "delta_c_contact")
+
+
+def _sha(b: bytes) -> str:
+    return hashlib.sha256(b).hexdigest()
+
+
+def chart_digest(data: dict) -> str:
+    """What the charts are drawn from (and by which matplotlib): equal digests, equal PNGs
+    (the charts carry no date; tests/test_pictures.py)."""
+    from importlib.metadata import version
+
+    inputs = {k: data.get(k) for k in _CHART_INPUTS}
+    inputs.update(level=data["mesh"]["level"], charts=CHARTS_VERSION, mpl=version("matplotlib"))
+    return _sha(json.dumps(inputs, sort_keys=True, default=float).encode())
+
+
+def _drawn_before(folder: Path, digest: str) -> dict[str, bytes] | None:
+    """The PNGs in ``folder`` where its fe_rheometer.json says they were drawn from the same
+    inputs and each file is still the one it wrote (its sha256), else None."""
+    try:
+        old = json.loads((folder / "fe_rheometer.json").read_text()).get("charts") or {}
+        if old.get("digest") != digest:
+            return None
+        pngs = {n: (folder / f"{n}.png").read_bytes() for n in old["sha256"]}
+    except (OSError, ValueError, KeyError, AttributeError, TypeError):
+        return None
+    return pngs if all(_sha(b) == old["sha256"][n] for n, b in pngs.items()) else None
+
+
 def write(data: dict, folder: Path) -> list[Path]:
+    """The CSVs, PNGs and fe_rheometer.json of ``data`` into ``folder``. A repeat of the same
+    run keeps the charts already drawn there (checked by digest and checksum; drawing them is
+    most of a cached repeat's time) and rewrites the rest."""
     folder = ensure_dir(folder)
     rows = tables(data)
-    pngs = charts(data)
+    digest = chart_digest(data)
+    pngs = _drawn_before(folder, digest) or charts(data)
+    data["charts"] = {"digest": digest, "sha256": {n: _sha(b) for n, b in pngs.items()}}
     blobs = {}
     for name, r in rows.items():
         blobs[folder / f"{name}.csv"] = csv_bytes(r)

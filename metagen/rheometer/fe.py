@@ -29,16 +29,10 @@ from pathlib import Path
 import numpy as np
 
 from ..design import Design
-from ..fe.rheometer import (
-    DOMAINS,
-    RHEOMETER_VERSION,
-    Settings,
-    body,
-    compress,
-    free_seed,
-    moduli,
-    twist,
-)
+from ..fe.rheometer_settings import DOMAINS, RHEOMETER_VERSION, Settings
+
+# the FE stack (gmsh, scikit-fem, scipy's sparse solvers) is imported where a run computes:
+# a cached run is read without it (0.35 s of a repeat's 1.9 s)
 
 PLATEAU_FROM = 1.3  # the plateau's slope is taken from delta = 1.3 delta_b ...
 PLATEAU_TO = 0.9  # ... to 0.9 of delta_c (or to the last strain reached)
@@ -91,7 +85,8 @@ def rising(phi: np.ndarray) -> int:
 
 def twist_peak(delta: np.ndarray, phi: np.ndarray) -> dict | None:
     """The first rise's largest twist and where, with where the twist changes sign after
-    it (None where it does not): the onset's law holds up to the peak only."""
+    it (None where it does not) and whether it is the path's last state (the twist rose to
+    the end, no peak): the onset's law holds up to the peak only."""
     end = rising(phi)
     if end == 0 or np.abs(phi[:end]).max() < 1e-3:
         return None
@@ -102,6 +97,7 @@ def twist_peak(delta: np.ndarray, phi: np.ndarray) -> dict | None:
         "delta": float(delta[k]),
         "twist_rad": float(phi[k]),
         "reverses_at_delta": float(delta[k + flip[0]]) if len(flip) else None,
+        "at_last_state": bool(k == len(phi) - 1),  # no peak: the twist rose to the end
     }
 
 
@@ -129,6 +125,8 @@ def twist_fit(delta: np.ndarray, phi: np.ndarray):
 def _compression(b, free_rotation: bool, keep, progress, so_far: str, save):
     """One compression, as the partial record keeps it (checkpointed at every step under
     ``so_far``), and the states kept at the ``keep`` strains."""
+    from ..fe.rheometer import compress
+
     t = time.perf_counter()
     recs, steps, kept, why, st = compress(
         b, free_rotation, keep=keep, progress=progress, checkpoint=lambda r: save(so_far, r)
@@ -320,6 +318,8 @@ def run(
         data["cached"] = True
         data["seconds"] = time.perf_counter() - t0
         return data
+    from ..fe.rheometer import body, free_seed, moduli, twist
+
     partial = {}
     if part_path is not None and part_path.exists():
         partial = json.loads(part_path.read_text())
