@@ -493,16 +493,19 @@ def test_the_paper_design_buckles_at_the_linear_onset_twists_and_has_g_n_negativ
     """Issue 16's check on the paper's design at the coarse mesh: with a vanishing seed (0.5 %
     of the thinnest hinge) the clamped compression's onset (the rings' rotation) is within
     10 % of the linear tier's delta_b, G_n before buckling is negative (the torsion at
-    delta = 0.002), and the torque-free compression twists past the onset (to delta =
-    0.0062, where the twist is still on its first rise)."""
+    delta = 0.002), and the torque-free compression, seeded with its own mode, twists past
+    the onset and on, never turning back (to delta = 0.008)."""
     s = Settings(imperfection=0.005, delta_max=0.009, torsion_deltas=(0.002,))
     data = R.run(Design(), s, cache=tmp_path, experiments=("clamped", "torsion"))
     onset = data["compression_clamped"]["summary"]["delta_b"]
     assert onset == pytest.approx(data["delta_b_linear"], rel=0.10)
     (t,) = data["torsion"]
     assert t["delta"] == 0.002 and t["G_n_over_Y"] < 0
-    b = body(Design(), replace(s, delta_max=0.0062, torsion_deltas=()))
+    from metagen.fe.rheometer import free_seed
+
+    b, _seed = free_seed(body(Design(), replace(s, delta_max=0.008, torsion_deltas=())))
     recs, _steps, _kept, _why, _st = compress(b, True)
     delta = np.array([r["delta"] for r in recs])
     twist = np.abs([r["twist_rad"] for r in recs])
-    assert twist[delta < 0.8 * onset].max() < 0.1 * twist[-1] and twist[-1] > 0.005
+    assert twist[delta < 0.8 * onset].max() < 0.1 * twist[-1] and twist[-1] > 0.05
+    assert np.all(np.diff(twist) > 0)  # on its first rise all the way: no turning back
