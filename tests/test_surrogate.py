@@ -215,7 +215,7 @@ def test_every_band_carries_the_coarse_datas_own_error(shipped):
     held, default = _rows("holdout.csv"), _rows("holdout-default.csv")
     mesh = sf.mesh_term(held, default, anchors)
     assert mesh == pytest.approx(shipped.info["mesh_sd"], rel=1e-12)
-    got = sf.measure_against(shipped, default, anchors[1], mesh)
+    got = sf.measure(shipped, default, anchors[1], mesh)
     for c, stated in shipped.info["report"]["held_out_default"].items():
         assert got[c] == pytest.approx(stated, rel=1e-9)
     assert got["kb"]["coverage_90"] < 0.85 <= got["kb"]["coverage_90_with_mesh"]

@@ -312,7 +312,7 @@ def sweep_and_fit(
         # the coarse data's own error, added to every band (params.constant_rows)
         sur.info["mesh_sd"] = sf.mesh_term(held, rows_of(default), anchors)
         sur.info["anchor_default"] = anchors[1]
-        report["held_out_default"] = sf.measure_against(
+        report["held_out_default"] = sf.measure(
             sur, rows_of(default), anchors[1], sur.info["mesh_sd"]
         )
     (folder / "surrogate.json").write_text(json.dumps(sf.to_dict(sur, report)))

@@ -170,8 +170,10 @@ def _factor_errors(resid_logs: np.ndarray) -> dict:
     return {"median": float(np.median(e)), "max": float(np.max(e)), "designs": int(e.size)}
 
 
-def measure(sur: Surrogate, rows: Sequence[dict], anchor: dict) -> dict:
-    """Each constant's errors and 90 % band coverage on ``rows`` (never fitted on)."""
+def measure(sur: Surrogate, rows: Sequence[dict], anchor: dict, extra: dict | None = None) -> dict:
+    """Each constant's errors and 90 % band coverage on ``rows`` (never fitted on). With
+    ``extra`` (a log sd a constant, e.g. the mesh term) also the coverage with it added to
+    the process's sd in quadrature (``coverage_90_with_mesh``)."""
     X, ys = dataset(rows, anchor, with_anchor=False)
     out = {}
     for c, p in sur.processes.items():
@@ -185,6 +187,9 @@ def measure(sur: Surrogate, rows: Sequence[dict], anchor: dict) -> dict:
             "coverage_90": float(inside.mean()),
             "band_median_factor": float(np.median(np.expm1(Z90 * sd))),
         }
+        if extra is not None:
+            wide = np.hypot(sd, extra.get(c, 0.0))
+            out[c]["coverage_90_with_mesh"] = float(np.mean(np.abs(mean - y) <= Z90 * wide))
     return out
 
 
@@ -279,26 +284,6 @@ def mesh_term(coarse: Sequence[dict], default: Sequence[dict], anchors: tuple[di
         ]
         if logs:
             out[name] = float(np.sqrt(np.mean(np.square(logs))))
-    return out
-
-
-def measure_against(sur: Surrogate, rows: Sequence[dict], anchor: dict, extra: dict) -> dict:
-    """The 90 % band's coverage on ``rows`` (e.g. the default-mesh held-out designs,
-    anchored to the paper's design at that mesh), with the process's sd alone and with the
-    ``extra`` log sd added in quadrature (the mesh term)."""
-    X, ys = dataset(rows, anchor, with_anchor=False)
-    out = {}
-    for c, p in sur.processes.items():
-        ix, y = ys[c]
-        if not len(y):
-            continue
-        mean, sd = p.predict(X[ix])
-        wide = np.hypot(sd, extra.get(c, 0.0))
-        out[c] = {
-            **_factor_errors(mean - y),
-            "coverage_90": float(np.mean(np.abs(mean - y) <= Z90 * sd)),
-            "coverage_90_with_mesh": float(np.mean(np.abs(mean - y) <= Z90 * wide)),
-        }
     return out
 
 
