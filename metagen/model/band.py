@@ -104,7 +104,9 @@ def onset_band(p: ModelParams) -> dict:
     for key in ("delta_b", "delta_c"):
         if key == "delta_c" and toothless:
             out[key] = None
-            notes.append("no delta_c: the contour has no teeth, so no contact arms")
+            notes.append(
+                "no delta_c: the contour has no contact arms (no teeth, or teeth that never meet)"
+            )
             continue
         lo, hi = b[key][0]
         share = float(b[f"{key}_no_onset_share"][0])
@@ -112,9 +114,10 @@ def onset_band(p: ModelParams) -> dict:
         if 0 < share:
             notes.append(f"{share:.0%} of the draws have no {key}")
     out["why"] = (
-        f"the 5th to 95th percentile of the screen's onsets over {BAND_DRAWS} draws of k, k_b, "
-        "theta_c and r from the surrogate's predictive uncertainty (a print error in the "
-        "hinges moves them further: metagen calibrate --sensitivity)"
+        f"the 5th to 95th percentile of the screen's onsets over {BAND_DRAWS} draws of k and "
+        "k_b from the surrogate's predictive uncertainty (with the coarse FE data's own error) "
+        "and of theta_c and r from the contour construction's resolution (a print error in "
+        "the hinges moves them further: metagen calibrate --sensitivity)"
     )
     if notes:
         out["note"] = "; ".join(notes) + " (where more than a tenth have none: no band)"

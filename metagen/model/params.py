@@ -8,9 +8,10 @@ a0 in series, beam i tilted by theta_i and strained by e_i, with energy
 and theta_c = pi/2 - 2 alpha. n columns make the cylinder. SI units inside the model (m, N,
 N m, Pa); lengths come from the design in mm and are converted here, once.
 
-The mapping from a design to (k, k_b, r, alpha) is calibrated so the paper's design returns the
-paper's constants exactly; for other designs each constant scales with the geometric quantity
-that controls it (see :func:`params_from_design` and docs/model.md).
+The mapping from a design to (k, k_b, r, alpha) returns the paper's constants exactly for the
+paper's design; for other designs k and k_b scale by the surrogate's ratio to it (Gaussian
+processes on FE data) and r and alpha by the contour's own contact geometry's (see
+:func:`params_from_design` and docs/model.md).
 """
 
 from __future__ import annotations
