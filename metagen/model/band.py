@@ -1,7 +1,8 @@
 """How far to trust a mapped prediction: the onsets' 90 % band from the surrogate's own
-uncertainty (:mod:`metagen.model.surrogate`).
+uncertainty (:mod:`metagen.model.surrogate`) for k and k_b and the contour construction's
+resolution for theta_c and r.
 
-Each mapped constant's log-ratio has a predictive sd; the band is the 5th to 95th
+Each mapped constant's log-ratio has an sd; the band is the 5th to 95th
 percentile of delta_b and delta_c over a fixed set of draws of the four constants (log-normal,
 independent, the same draws for every design, so bands are deterministic and neighbouring
 designs' bands are smooth), each draw through the screen's closed forms

@@ -3,7 +3,8 @@
 The rows are ``metagen bench fe-sweep``'s (docs/fe_domain/*.csv): one coarse-mesh FE
 calibration a design over the whole search domain. The targets are log-ratios to the
 paper's design's calibration at the same mesh (the fe-anchored constants); the paper's
-design is itself a training point, at zero. For each constant:
+design is itself a training point, at zero. For each fitted constant (k and k_b; theta_c and
+r are the contour's own geometry, which :func:`contact_measure` checks against the FE tier's):
 
 1. the mean: least squares of y on [1, x] (a power law in the geometric measures);
 2. the hyperparameters (a Matern 5/2 length per input, the signal and the noise): the
@@ -151,7 +152,7 @@ def fit_process(name: str, X: np.ndarray, y: np.ndarray, starts: int = STARTS, s
 
 
 def fit(rows: Sequence[dict], anchor: dict, **kw) -> Surrogate:
-    """The four processes fitted on ``rows`` (the held-out rows never go here)."""
+    """The processes (k and k_b) fitted on ``rows`` (the held-out rows never go here)."""
     X, ys = dataset(rows, anchor)
     procs = {c: fit_process(c, X[ix], y, **kw) for c, (ix, y) in ys.items() if len(y) > 3}
     info = {
