@@ -144,7 +144,6 @@ def charts(data: dict) -> dict[str, bytes]:
     return out
 
 
-CHARTS_VERSION = 1  # raise when charts() draws differently
 _CHART_INPUTS = ("compression", "compression_clamped", "torsion", "spring_model", "delta_c_contact")
 
 
@@ -153,12 +152,13 @@ def _sha(b: bytes) -> str:
 
 
 def chart_digest(data: dict) -> str:
-    """What the charts are drawn from (and by which matplotlib): equal digests, equal PNGs
-    (the charts carry no date; tests/test_pictures.py)."""
+    """What the charts are drawn from, by which code (this module's source) and which
+    matplotlib: equal digests, equal PNGs (the charts carry no date; tests/test_pictures.py)."""
     from importlib.metadata import version
 
     inputs = {k: data.get(k) for k in _CHART_INPUTS}
-    inputs.update(level=data["mesh"]["level"], charts=CHARTS_VERSION, mpl=version("matplotlib"))
+    code = _sha(Path(__file__).read_bytes())
+    inputs.update(level=data["mesh"]["level"], code=code, mpl=version("matplotlib"))
     return _sha(json.dumps(inputs, sort_keys=True, default=float).encode())
 
 
