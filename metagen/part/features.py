@@ -14,6 +14,9 @@ import it. The measures (per unit Young's modulus where they are stiffnesses):
   the fitted laws used it, the surrogate does not;
 - ``closing``: the throat over the lobe, min s / max s (how far the pore can close);
 - ``hinge_mm``: the vertical beam's hinge width at the outer surface (mm).
+
+And the contact geometry the FE tier measures on the contour (:func:`contact_rows`: theta_c
+and the arm r), with the teeth test it rests on (:func:`toothed_rows`), vectorised.
 """
 
 from __future__ import annotations
