@@ -94,3 +94,49 @@ def test_the_readme_states_the_contact_rows_as_measured():
         assert float(row[2]) == pytest.approx(100 * stated[name]["median"], rel=0.05, abs=5e-4)
         assert float(row[3]) == pytest.approx(100 * stated[name]["max"], rel=0.05, abs=5e-4)
         assert int(row[4]) == round(100 * stated[name]["coverage_90"])
+
+
+def _full_grid_landmarks(a, b, c, R, grid):
+    """The hinge and the teeth found on every point of the grid (what the two-pass search
+    must reproduce)."""
+    s = c * ((1.0 - (a + b)) + a * grid.cos4 + b * grid.cos8)
+    x, y = s * grid.cu, s * grid.su
+    X, Z = R * np.arctan(x / R), y * R / np.hypot(R, x)
+    rad2 = X * X + Z * Z
+    i_h = np.argmax(X, axis=1)
+    ia = np.argmin(rad2[:, : grid.nq], axis=1)
+    return i_h, ia, grid.nq + np.argmin(rad2[:, grid.nq :], axis=1)
+
+
+def test_the_two_pass_landmarks_are_the_full_grids():
+    from metagen.part.features import TEETH_SAMPLES, _QuarterGrid
+
+    grid = _QuarterGrid(TEETH_SAMPLES)
+    rng = np.random.default_rng(7)
+    n = 6000
+    a, b = rng.uniform(-0.35, 0.0, (n, 1)), rng.uniform(0.0, 0.42, (n, 1))
+    c, R = rng.uniform(3.5, 5.4, (n, 1)), np.full((n, 1), 12.5)
+    # and the designs where the lobe's tip and the hinge nearly tie for the peak (found by
+    # a 400 000-design scan; a one-window refinement took the tip for the hinge there)
+    a[:2, 0], b[:2, 0], c[:2, 0] = (
+        [-0.18515936, -0.16094358],
+        [0.25356994, 0.08069957],
+        [
+            3.54005436,
+            5.10093634,
+        ],
+    )
+    want = _full_grid_landmarks(a, b, c, R, grid)
+    got = grid.landmarks(a, b, c, R)[:3]
+    for w, g in zip(want, got, strict=True):
+        assert np.array_equal(w, g)
+
+
+def test_the_direction_orders_points_as_their_polar_angle():
+    from metagen.part.features import _direction
+
+    rng = np.random.default_rng(3)
+    x, z = rng.normal(size=5000), rng.normal(size=5000)
+    x[:4], z[:4] = [1.0, -1.0, -1.0, 0.0], [0.0, 0.0, -0.0, 1.0]  # on the axes and the cut
+    assert np.array_equal(np.argsort(_direction(x, z)), np.argsort(np.arctan2(z, x)))
+    assert _direction(np.array([-1.0]), np.array([0.0]))[0] == 2.0  # arctan2's pi

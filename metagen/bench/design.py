@@ -76,7 +76,9 @@ def run_design(quick: bool = False, progress=None) -> dict:
     sec, res = median_time(lambda: evaluate(**kw), 3)
     big = {k: np.tile(v, 8) for k, v in kw.items()}
     sec_big, _ = median_time(lambda: evaluate(**big), 3)
+    contact = _contact_construction(designs[: 20 if quick else 60])
     return {
+        "contact": contact,
         "commands": rows,
         "goal_seconds": 5.0,
         "screen": {
@@ -87,6 +89,40 @@ def run_design(quick: bool = False, progress=None) -> dict:
             "vectorised_ms_at_8x": 1e3 * sec_big / (8 * n),
             "speedup": per_design / (sec / n),
         },
+    }
+
+
+def _contact_construction(designs) -> dict:
+    """theta_c and r of the screen's candidates: the vectorised construction
+    (:func:`metagen.part.features.contact_rows`) per candidate, over the default search box,
+    against the FE tier's per-design one it reproduces
+    (:func:`metagen.fe.contact.contact_geometry`) on ``designs``."""
+    import numpy as np
+
+    from ..fe.contact import contact_geometry
+    from ..fe.errors import FEError
+    from ..part.features import contact_rows
+
+    rng = np.random.default_rng(1)
+    n = 4928  # a default search's first screen
+    box = dict(a=(-0.35, 0.0), b=(0.0, 0.42), c=(3.5, 5.4), pores=(6, 13))
+    kw = {k: rng.uniform(*v, n) for k, v in box.items()}
+    kw["pores"] = np.floor(kw["pores"])
+    sec, _ = median_time(lambda: contact_rows(r_outer=Design().r_outer, **kw), 3)
+
+    def per_design():
+        for d in designs:
+            try:
+                contact_geometry(d)
+            except FEError:
+                pass
+
+    sec_one, _ = median_time(per_design, 1)
+    return {
+        "candidates": n,
+        "vectorised_ms": 1e3 * sec / n,
+        "per_design_designs": len(designs),
+        "per_design_ms": 1e3 * sec_one / max(len(designs), 1),
     }
 
 
@@ -104,6 +140,14 @@ def format_design(res: dict) -> str:
         f"screen_designs), vectorised {s['vectorised_ms']:.3f} ms ({s['speedup']:.0f}x; "
         f"{s['vectorised_ms_at_8x']:.3f} ms at {8 * s['candidates']} candidates)"
     )
+    c = res.get("contact")
+    if c:
+        lines.append(
+            f"  contact construction (theta_c, r) per candidate: vectorised "
+            f"{c['vectorised_ms']:.3f} ms ({c['candidates']} over the default box), the FE "
+            f"tier's per-design one {c['per_design_ms']:.1f} ms ({c['per_design_designs']} "
+            f"designs; {c['per_design_ms'] / c['vectorised_ms']:.0f}x)"
+        )
     return "\n".join(lines)
 
 

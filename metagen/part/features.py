@@ -167,26 +167,54 @@ def toothed_rows(a, b, c, r_outer, samples: int = TEETH_SAMPLES) -> np.ndarray:
 class _QuarterGrid:
     """The quarter contour's fixed parameter grid (u in [0, pi/2]) and its trigonometry."""
 
+    STRIDE = 8  # the coarse pass of :meth:`landmarks` takes every STRIDE-th point
+
     def __init__(self, samples: int):
         self.samples = samples
         u = np.linspace(0.0, 0.5 * math.pi, samples)
         self.cos4, self.cos8, self.cu, self.su = np.cos(4 * u), np.cos(8 * u), np.cos(u), np.sin(u)
         self.nq = int((u <= 0.25 * math.pi).sum())
+        coarse = np.r_[np.arange(0, samples, self.STRIDE), self.nq - 1, self.nq, samples - 1]
+        self.coarse = np.unique(coarse)
+
+    def points(self, A, B, C, RR, cols=None):
+        """Rows' unrolled outer-surface points (X, Z) on the grid (or on its columns
+        ``cols``, an index array broadcasting against the rows)."""
+        at = slice(None) if cols is None else cols
+        s = C * ((1.0 - (A + B)) + A * self.cos4[at] + B * self.cos8[at])  # s_of_u
+        x, y = s * self.cu[at], s * self.su[at]
+        # surface_points at rho = R (a square root, not hypot: a third of its cost)
+        return RR * np.arctan(x / RR), y * RR / np.sqrt(RR * RR + x * x)
 
     def landmarks(self, A, B, C, RR):
-        """Rows' unrolled outer-surface points (X, Z), the hinge's index i_h (where X
-        peaks, the lobe's closest approach to the beam's mid-line), the teeth's ia and ib
-        (the innermost points on either side of the lobe) and whether both teeth lie
-        strictly between the lobe's tip and the beams' middles."""
-        s = C * ((1.0 - (A + B)) + A * self.cos4 + B * self.cos8)  # s_of_u on the grid
-        x, y = s * self.cu, s * self.su
-        X, Z = RR * np.arctan(x / RR), y * RR / np.hypot(RR, x)  # surface_points, rho = R
-        i_h = np.argmax(X, axis=1)
+        """Rows' hinge index i_h (where X peaks, the lobe's closest approach to the beam's
+        mid-line), the teeth's ia and ib (the innermost points on either side of the lobe)
+        and whether both teeth lie strictly between the lobe's tip and the beams' middles.
+
+        Each extremum is found on every STRIDE-th point first, then on every point within
+        two coarse steps of the coarse one and of the best coarse point beyond those (two
+        near-equal peaks, the lobe's tip and the hinge, do occur): the full grid's indices
+        on 400 000 random designs over the search box, 7x faster."""
+        X, Z = self.points(A, B, C, RR, self.coarse)
         rad2 = X * X + Z * Z
-        ia = np.argmin(rad2[:, : self.nq], axis=1)
-        ib = self.nq + np.argmin(rad2[:, self.nq :], axis=1)
+        span = np.arange(-2 * self.STRIDE, 2 * self.STRIDE + 1)
+        found = []
+        for peak, lo, hi in ((True, 0, self.samples), (False, 0, self.nq), (False, self.nq, None)):
+            hi = self.samples if hi is None else hi
+            at = self.coarse[(self.coarse >= lo) & (self.coarse < hi)]
+            v = X[:, np.searchsorted(self.coarse, at)]
+            v = v if peak else -rad2[:, np.searchsorted(self.coarse, at)]
+            first = np.argmax(v, axis=1)
+            v = np.where(np.abs(at[None, :] - at[first][:, None]) <= 2 * self.STRIDE, -np.inf, v)
+            second = np.argmax(v, axis=1)
+            cols = np.concatenate([at[first][:, None] + span, at[second][:, None] + span], axis=1)
+            cols = np.clip(cols, lo, hi - 1)
+            Xf, Zf = self.points(A, B, C, RR, cols)
+            j = np.argmax(Xf, axis=1) if peak else np.argmin(Xf * Xf + Zf * Zf, axis=1)
+            found.append(np.take_along_axis(cols, j[:, None], 1)[:, 0])
+        i_h, ia, ib = found
         toothed = (ia > 0) & (ia < i_h) & (i_h < ib) & (ib < self.samples - 1)
-        return X, Z, i_h, ia, ib, toothed
+        return i_h, ia, ib, toothed
 
 
 CONTACT_SAMPLES = 500  # the moving wall's points in the bisection (the FE tier: 4000)
@@ -213,56 +241,68 @@ def contact_rows(a, b, c, pores, r_outer, samples: int = CONTACT_SAMPLES) -> dic
     quarter = _QuarterGrid(TEETH_SAMPLES)
     for lo in range(0, len(a), 128):
         rows = np.arange(lo, min(lo + 128, len(a)))
-        X, Z, i_h, ia, ib, has = quarter.landmarks(*(v[rows, None] for v in (a, b, c, R)))
+        i_h, ia, ib, has = quarter.landmarks(*(v[rows, None] for v in (a, b, c, R)))
         toothed[rows] = has
         if not has.any():
             continue
         rows = rows[has]
-        w = _Walls(X[has], Z[has], i_h[has], ia[has], ib[has], R[rows] * math.pi / n[rows], samples)
+        X, Z = quarter.points(*(v[rows, None] for v in (a, b, c, R)))
+        w = _Walls(X, Z, i_h[has], ia[has], ib[has], R[rows] * math.pi / n[rows], samples)
+        meets = w.crossed(np.full(len(rows), 0.5 * math.pi))
+        if not meets.any():
+            continue
+        rows, w = rows[meets], w.take(meets)  # walls that never meet: no bisection
         lo_t, hi_t = np.zeros(len(rows)), np.full(len(rows), 0.5 * math.pi)
-        meets = (w.depth(hi_t)[0] > 0.0).any(axis=1)
         for _ in range(CONTACT_BISECTIONS):
             mid = 0.5 * (lo_t + hi_t)
-            crossed = (w.depth(mid)[0] > 0.0).any(axis=1)
+            crossed = w.crossed(mid)
             hi_t, lo_t = np.where(crossed, mid, hi_t), np.where(crossed, lo_t, mid)
         dep, mx, mz = w.depth(hi_t)
         deepest = np.argmax(dep, axis=1)[:, None]
-        r_arm = np.hypot(
+        theta[rows] = hi_t
+        arm[rows] = np.hypot(
             np.take_along_axis(mx, deepest, 1)[:, 0] - w.hx,
             np.take_along_axis(mz, deepest, 1)[:, 0] - w.hz,
         )
-        theta[rows] = np.where(meets, hi_t, np.nan)
-        arm[rows] = np.where(meets, r_arm, np.nan)
     return {"theta_c": theta, "arm_mm": arm, "toothed": toothed}
+
+
+def _direction(x, z):
+    """The direction of (x, z) about the pore's centre as the 'diamond angle': a monotone
+    function of the polar angle on (-pi, pi] (the same order and cut as arctan2), with
+    values in (-2, 2], at a quarter of arctan2's cost."""
+    q = z / (np.abs(x) + np.abs(z))
+    return np.where(x >= 0.0, q, np.copysign(2.0, z) - q)
 
 
 class _Walls:
     """Toothed rows' two walls for :func:`contact_rows`: the landmarks (hinge, teeth) and
     the facing wall on the FE tier's 4000 points, the moving wall (which the bisection
-    turns) on every stride-th of them plus the END_WINDOW next to its end by the hinge."""
+    turns) on every stride-th of them plus the END_WINDOW next to its end by the hinge.
+    The facing wall's radius is tabulated against the direction about the pore's centre
+    (:func:`_direction`, uniform in it)."""
 
     def __init__(self, X, Z, i_h, ia, ib, hx, samples):
         idx = np.arange(X.shape[1])[None, :]
         self.hx, self.hz = hx, np.take_along_axis(Z, i_h[:, None], 1)[:, 0]
-        rad = np.hypot(X, Z)
-        dist = np.hypot(X - self.hx[:, None], Z - self.hz[:, None])
-        near = 0.5 * np.minimum(
-            np.take_along_axis(dist, ia[:, None], 1), np.take_along_axis(dist, ib[:, None], 1)
+        dist2 = (X - self.hx[:, None]) ** 2 + (Z - self.hz[:, None]) ** 2
+        near2 = 0.25 * np.minimum(
+            np.take_along_axis(dist2, ia[:, None], 1), np.take_along_axis(dist2, ib[:, None], 1)
         )
-        moving = (idx <= i_h[:, None]) & (dist > near)
-        fixed = (idx > i_h[:, None]) & (dist > near)
-        # the facing wall r(angle) about the pore's centre on a uniform grid of angles
-        ang = np.arctan2(Z, X)
-        self.amin = np.where(fixed, ang, np.inf).min(axis=1)
-        self.amax = np.where(fixed, ang, -np.inf).max(axis=1)
-        grid = self.amin[:, None] + (self.amax - self.amin)[:, None] * np.linspace(
-            0.0, 1.0, _WALL_GRID
-        )
-        self.wall = np.empty_like(grid)
-        for i in range(len(X)):  # a sort and an interpolation a row: a global sort was 4x slower
-            af, rf = ang[i, fixed[i]], rad[i, fixed[i]]
+        moving = (idx <= i_h[:, None]) & (dist2 > near2)
+        fixed = (idx > i_h[:, None]) & (dist2 > near2)
+        # the facing wall r(direction) on a uniform grid of directions, a sort and an
+        # interpolation a row (a global sort was 4x slower)
+        self.wall = np.empty((len(X), _WALL_GRID))
+        self.amin, self.amax = np.empty(len(X)), np.empty(len(X))
+        for i in range(len(X)):
+            xf, zf = X[i, fixed[i]], Z[i, fixed[i]]
+            af = _direction(xf, zf)
             o = np.argsort(af)
-            self.wall[i] = np.interp(grid[i], af[o], rf[o])
+            self.amin[i], self.amax[i] = af[o[0]], af[o[-1]]
+            grid = np.linspace(self.amin[i], self.amax[i], _WALL_GRID)
+            self.wall[i] = np.interp(grid, af[o], np.sqrt(xf * xf + zf * zf)[o])
+        self.wall2 = self.wall * self.wall
         # the moving wall (up to the hinge) on every stride-th point, and on every point
         # next to its end by the hinge (the walls left out there), where it mostly first
         # meets the facing wall: strided, that end missed the contact by up to 0.01 rad
@@ -275,18 +315,40 @@ class _Walls:
         self.dZ = np.take_along_axis(Z, cols, 1) - self.hz[:, None]
         self.moving = np.take_along_axis(moving, cols, 1)
 
-    def depth(self, t):
-        """How far each moving point lies beyond the facing wall at tilts t (-inf where it
-        is not over the wall), and the turned points."""
+    def take(self, keep) -> _Walls:
+        """The walls of the rows ``keep`` (a mask or indices)."""
+        out = object.__new__(_Walls)
+        out.__dict__ = {k: v[keep] for k, v in self.__dict__.items()}
+        return out
+
+    def _turned(self, t):
+        """The moving points turned by t about the hinge, where they lie over the facing
+        wall, and the wall's radius table read at their directions (indices, weights)."""
         ct, st = np.cos(t)[:, None], np.sin(t)[:, None]
         mx = self.hx[:, None] + ct * self.dX + st * self.dZ
         mz = self.hz[:, None] - st * self.dX + ct * self.dZ
-        am, rm = np.arctan2(mz, mx), np.hypot(mx, mz)
+        am = _direction(mx, mz)
         amin, amax = self.amin[:, None], self.amax[:, None]
         over = self.moving & (am >= amin) & (am <= amax)
         g = (am - amin) / (amax - amin) * (_WALL_GRID - 1)
-        g0 = np.clip(np.floor(np.nan_to_num(g)).astype(np.intp), 0, _WALL_GRID - 2)
+        # truncation is the floor where g >= 0; below, the point is not over the wall
+        g0 = np.clip(np.nan_to_num(g).astype(np.intp), 0, _WALL_GRID - 2)
         f = g - g0
-        r = np.take_along_axis(self.wall, g0, 1) * (1.0 - f)
-        r += np.take_along_axis(self.wall, g0 + 1, 1) * f
-        return np.where(over, rm - r, -np.inf), mx, mz
+        g0 += (np.arange(len(g0)) * _WALL_GRID)[:, None]  # into the flattened table
+        return mx, mz, over, g0, f
+
+    def crossed(self, t):
+        """Whether any moving point lies beyond the facing wall at tilts t (radii squared:
+        the sign of the depth without a square root)."""
+        mx, mz, over, g0, f = self._turned(t)
+        w2 = self.wall2.ravel()
+        r2 = w2[g0] * (1.0 - f) + w2[g0 + 1] * f
+        return (over & (mx * mx + mz * mz > r2)).any(axis=1)
+
+    def depth(self, t):
+        """How far each moving point lies beyond the facing wall at tilts t (-inf where it
+        is not over the wall), and the turned points."""
+        mx, mz, over, g0, f = self._turned(t)
+        w = self.wall.ravel()
+        r = w[g0] * (1.0 - f) + w[g0 + 1] * f
+        return np.where(over, np.sqrt(mx * mx + mz * mz) - r, -np.inf), mx, mz
