@@ -140,3 +140,37 @@ def test_the_direction_orders_points_as_their_polar_angle():
     x[:4], z[:4] = [1.0, -1.0, -1.0, 0.0], [0.0, 0.0, -0.0, 1.0]  # on the axes and the cut
     assert np.array_equal(np.argsort(_direction(x, z)), np.argsort(np.arctan2(z, x)))
     assert _direction(np.array([-1.0]), np.array([0.0]))[0] == 2.0  # arctan2's pi
+
+
+def test_a_memo_gives_what_the_function_gives_and_computes_each_row_once():
+    from metagen.part.features import RowMemo, compliance_rows
+
+    calls = []
+
+    def counted(*cols):
+        calls.append(len(cols[0]))
+        return contact_rows(*cols)
+
+    rng = np.random.default_rng(5)
+    cols = [rng.uniform(-0.35, 0.0, 60), rng.uniform(0.0, 0.42, 60), rng.uniform(3.5, 5.4, 60)]
+    cols += [rng.integers(6, 13, 60).astype(float), np.full(60, 12.5)]
+    memo = RowMemo(counted, limit=100)
+    want = contact_rows(*cols)
+    first = memo(*(c[:40] for c in cols))
+    both = memo(*cols)  # 40 known rows, 20 new ones
+    again = memo(*(c[::-1] for c in cols))  # all known, another order
+    assert calls == [40, 20]
+    for k, v in want.items():
+        assert np.array_equal(first[k], v[:40], equal_nan=True)
+        assert np.array_equal(both[k], v, equal_nan=True) and both[k].dtype == v.dtype
+        assert np.array_equal(again[k], v[::-1], equal_nan=True)
+    memo(*(c + 1e-3 for c in cols))  # past its limit: it starts over, and is still right
+    assert len(memo.store) <= 100 and np.array_equal(
+        memo(*cols)["theta_c"], want["theta_c"], equal_nan=True
+    )
+    plain = RowMemo(compliance_rows)  # an array-valued function
+    g = (cols[0], cols[1], cols[2], cols[3], cols[4], np.full(60, 7.5), np.full(60, 10.025))
+    assert np.array_equal(plain(*g), compliance_rows(*g)) and np.array_equal(
+        plain(*g), compliance_rows(*g)
+    )
+    assert len(memo(*(c[:0] for c in cols))["theta_c"]) == 0

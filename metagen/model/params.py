@@ -24,7 +24,7 @@ import numpy as np
 
 from ..design import Design
 from ..errors import ParameterError
-from ..part.features import CONTACT_SAMPLES, Features, contact_rows
+from ..part.features import CONTACT, CONTACT_SAMPLES, Features, contact_rows
 
 MM = 1e-3
 MAX_MODEL_LAYERS = 200  # beams per column the model is solved and tested for (0.15 s at 200)
@@ -265,7 +265,7 @@ def constant_rows(g: dict, f: dict) -> dict:
     ratio = {n: np.where(at_paper, 1.0, np.exp(m)) for n, (m, _) in pred.items()}
     # theta_c and r are the contour's own geometry, the FE tier's construction (no process:
     # a Gaussian process of it was off by a factor 760 where teeth nearly touch)
-    geo, c0 = contact_rows(g["a"], g["b"], g["c"], g["pores"], g["r_outer"]), paper["contact"]
+    geo, c0 = CONTACT(g["a"], g["b"], g["c"], g["pores"], g["r_outer"]), paper["contact"]
     meets = np.isfinite(geo["theta_c"])
     theta_ratio = np.where(at_paper | ~meets, 1.0, np.nan_to_num(geo["theta_c"] / c0["theta_c"]))
     arm_ratio = np.where(at_paper | ~meets, 1.0, np.nan_to_num(geo["arm_mm"] / c0["arm_mm"]))

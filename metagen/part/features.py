@@ -88,11 +88,48 @@ def bending_measure(w_out, r_outer, r_inner, pitch_z):
     return (w_out / r_outer) ** 3 * (r_outer**4 - r_inner**4) / 4.0 / pitch_z
 
 
+class RowMemo:
+    """A pure function of N rows of float columns, its results kept by input row: a row seen
+    before (to the bit) is not computed again. Repeated searches in one process (the
+    verified bench's targets, the API in a loop) share most of their candidates: over the
+    search's tests half the rows were repeats. Bounded: past ``limit`` rows it starts over."""
+
+    def __init__(self, fn, limit: int = 200_000):
+        self.fn, self.limit, self.store = fn, limit, {}
+
+    def __call__(self, *cols):
+        X = np.stack(np.broadcast_arrays(*(np.atleast_1d(np.asarray(c, float)) for c in cols)), 1)
+        keys = [r.tobytes() for r in X]
+        todo = [i for i, k in enumerate(keys) if k not in self.store]
+        if len(todo) == len(keys):  # nothing known (the first call, or no rows)
+            got = self.fn(*X.T)
+            self._keep(keys, got)
+            return got
+        new = {}
+        if todo:
+            got = self.fn(*X[todo].T)
+            named = got if isinstance(got, dict) else {"": got}
+            new = {keys[i]: tuple(v[j] for v in named.values()) for j, i in enumerate(todo)}
+        rows = [new[k] if k in new else self.store[k] for k in keys]
+        out = {n: np.array([r[j] for r in rows]) for j, n in enumerate(self.names)}
+        if len(self.store) + len(new) > self.limit:
+            self.store.clear()
+        self.store.update(new)
+        return out if self.names != [""] else out[""]
+
+    def _keep(self, keys, got):
+        named = got if isinstance(got, dict) else {"": got}
+        if len(self.store) + len(keys) > self.limit:
+            self.store.clear()
+        self.names = list(named)
+        self.store.update(zip(keys, zip(*named.values(), strict=True), strict=True))
+
+
 def feature_rows(a, b, c, pores, r_outer, r_inner, pitch_z, hinge_mm, tip) -> dict:
     """The measures of N designs (arrays) from their outer vertical hinge widths and lobe
     tips (the batch computes both vectorised; :meth:`Features.of` from the contour)."""
     return {
-        "compliance": compliance_rows(a, b, c, pores, r_outer, r_inner, pitch_z),
+        "compliance": COMPLIANCE(a, b, c, pores, r_outer, r_inner, pitch_z),
         "bending": bending_measure(hinge_mm, r_outer, r_inner, pitch_z),
         "notch": notch_measure(hinge_mm, tip, a, b, c, r_outer, r_inner),
         "closing": closing_rows(a, b, c),
@@ -352,3 +389,7 @@ class _Walls:
         w = self.wall.ravel()
         r = w[g0] * (1.0 - f) + w[g0 + 1] * f
         return np.where(over, np.sqrt(mx * mx + mz * mz) - r, -np.inf), mx, mz
+
+
+COMPLIANCE = RowMemo(compliance_rows)  # what the screen calls: computed once a row
+CONTACT = RowMemo(contact_rows)
