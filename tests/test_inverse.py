@@ -296,6 +296,7 @@ def test_every_design_says_how_far_the_mapping_error_moves_its_onsets(delta_c_01
             lo, hi = band[key]
             assert lo < e["screen"][key] < hi  # the nominal value inside its band
         assert "predictive uncertainty" in band["why"]
-    from metagen.search.inverse import mapping_band
+    from metagen.model import params_from_design
+    from metagen.model.band import onset_band
 
-    assert mapping_band(Design())["delta_b"] is None  # the paper's constants: no mapping
+    assert onset_band(params_from_design(Design()))["delta_b"] is None  # the paper's: no band

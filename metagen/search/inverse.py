@@ -481,7 +481,7 @@ def _verdict(margins: dict, targets: list[Target], pr: dict, far: bool, warns: l
 
 
 def _entry(design, targets, printer, limit, screen_row, calibrated=True) -> dict | None:
-    from ..model.params import extrapolation
+    from ..model.band import onset_band
 
     pa = _printability(design, printer, limit)
     if pa["errors"]:
@@ -493,13 +493,13 @@ def _entry(design, targets, printer, limit, screen_row, calibrated=True) -> dict
         pr, margins = forward(design, targets, params=p, sweep=False)
     except MetagenError:
         return None
-    far = extrapolation(design)
+    far = list(p.source["extrapolation"])  # the mapping's own rows, computed once
     score = min(m["margin"] for m in margins.values())
     score -= WARNING_COST * bool(pa["warnings"]) + EXTRAPOLATION_COST * bool(far)
     entry = {
         "design": design.to_dict(),
         "prediction": pr,
-        "uncertainty": mapping_band(design),
+        "uncertainty": onset_band(p),
         "margins": margins,
         "verdict": _verdict(margins, targets, pr, bool(far), pa["warnings"]),
         "meets_targets": all(m["met"] for m in margins.values()),
@@ -513,15 +513,6 @@ def _entry(design, targets, printer, limit, screen_row, calibrated=True) -> dict
     if calibrated:
         entry["calibrated"] = _calibrated(design, targets)
     return entry
-
-
-def mapping_band(design: Design) -> dict:
-    """The onsets' 90 % band from the surrogate's uncertainty
-    (:func:`metagen.model.band.onset_band`); none for the paper's calibrated constants."""
-    from ..model import params_from_design
-    from ..model.band import onset_band
-
-    return onset_band(params_from_design(design))
 
 
 def _calibrated(design: Design, targets: list[Target]) -> dict:
