@@ -91,15 +91,24 @@ class Assembler:
         into the pattern and return CSR."""
         data = np.zeros((self._nb, 9))
         for sl, blk in elem_blocks:
-            s = self._slot[sl].ravel()
-            b = blk.reshape(-1, 9)
-            for k in range(9):
-                data[:, k] += np.bincount(s, weights=b[:, k], minlength=self._nb)
+            data += self._scatter(sl) @ blk.reshape(-1, 9)
         bsr = sp.bsr_matrix(
             (data.reshape(-1, 3, 3), self._indices, self._indptr),
             shape=(self.ndof, self.ndof),
         )
         return bsr.tocsr()
+
+    def _scatter(self, sl: slice) -> sp.csr_matrix:
+        """The 0/1 matrix summing a chunk's element blocks into the pattern's slots, made
+        once a chunk: one sparse product for the nine entries of a block (nine bincounts
+        over the same slots took 5x as long)."""
+        cache = self.__dict__.setdefault("_scatters", {})
+        if sl.start not in cache:
+            s = self._slot[sl].ravel()
+            cache[sl.start] = sp.csr_matrix(
+                (np.ones(len(s)), (s, np.arange(len(s)))), shape=(self._nb, len(s))
+            )
+        return cache[sl.start]
 
     def _chunks(self):
         E = len(self.tets)
@@ -113,12 +122,22 @@ class Assembler:
         def gen():
             for sl in self._chunks():
                 dN, w, dv, vol = self.dN[sl], self.wdet[sl], self.div[sl], self.volumes[sl]
-                G = np.einsum("eq,eqai,eqbi->eab", w, dN, dN)
-                H = np.einsum("eq,eqaj,eqbi->eabij", w, dN, dN)  # d_j N_a d_i N_b
-                blk = mu * H
-                blk += mu * G[:, :, :, None, None] * np.eye(3)[None, None, None]
-                blk += (lam / vol)[:, None, None, None, None] * np.einsum("eai,ebj->eabij", dv, dv)
-                yield sl, blk
+                e, q = w.shape
+                # in the ((a i), (b j)) layout, by batched matmul: H = int d_i N_b d_j N_a
+                # (the pair sum int dN_ax dN_by read with x and y swapped), its trace
+                # G_ab = int dN_a . dN_b on the diagonal, and the mean dilatation's
+                # lam / V dv_ai dv_bj
+                flat = dN.reshape(e, q, 30)
+                M = np.matmul(np.swapaxes(flat * w[..., None], 1, 2), flat)
+                M5 = M.reshape(e, 10, 3, 10, 3)
+                G = mu * np.einsum("eaxbx->eab", M5)
+                dvf = dv.reshape(e, 30)
+                L = (lam / vol)[:, None, None] * dvf[:, :, None] * dvf[:, None, :]
+                L = L.reshape(e, 10, 3, 10, 3)
+                L += mu * M5.transpose(0, 1, 4, 3, 2)
+                for i in range(3):
+                    L[:, :, i, :, i] += G
+                yield sl, np.ascontiguousarray(L.transpose(0, 1, 3, 2, 4))  # (e, a, b, i, j)
 
         return self._blocks(gen())
 
@@ -140,11 +159,20 @@ class Assembler:
         sig = self.stress(u, mat)
 
         def gen():
-            eye = np.eye(3)[None, None, None]
             for sl in self._chunks():
                 dN, w, s = self.dN[sl], self.wdet[sl], sig[sl]
-                g = np.einsum("eq,eqai,eqij,eqbj->eab", w, dN, s, dN)
-                yield sl, g[:, :, :, None, None] * eye
+                e, q = w.shape
+                # g_ab = sum_q (dN (w sigma))_aj dN_bj: a matmul a point, then one over
+                # the points and components together
+                A = np.matmul(dN, w[..., None, None] * s)
+                g = np.matmul(
+                    A.transpose(0, 2, 1, 3).reshape(e, 10, 3 * q),
+                    dN.transpose(0, 1, 3, 2).reshape(e, 3 * q, 10),
+                )
+                blk = np.zeros((e, 10, 10, 3, 3))
+                for i in range(3):
+                    blk[:, :, :, i, i] = g
+                yield sl, blk
 
         return self._blocks(gen())
 

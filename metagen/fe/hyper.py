@@ -46,16 +46,12 @@ class Hyperelastic:
         a = self.asm
         U = u.reshape(-1, 3)[a.tets[sl]]  # (e, 10, 3)
         dN = a.dN[sl]
-        F = np.einsum("eai,eqaj->eqij", U, dN) + np.eye(3)
-        J = np.linalg.det(F)
-        if not np.all(J > 0.0):
-            raise FESolveError(
-                f"{int(np.sum(J <= 0.0))} quadrature points turned inside out (det F <= 0): "
-                "the step was too large for the mesh"
-            )
-        Finv = np.linalg.inv(F)
+        # F_ij = delta_ij + sum_a U_ai dN_aj: a 3 x 10 by 10 x 3 product a point (matmul,
+        # 2.4x einsum's loop)
+        F = np.matmul(np.swapaxes(U, 1, 2)[:, None], dN) + np.eye(3)
+        J, Finv = _det_inv(F)
         w = a.wdet[sl]
-        Jbar = np.einsum("eq,eq->e", w, J) / a.volumes[sl]
+        Jbar = (w * J).sum(axis=1) / a.volumes[sl]
         return F, J, Finv, dN, w, Jbar
 
     def energy(self, u: np.ndarray) -> float:
@@ -79,45 +75,45 @@ class Hyperelastic:
         return f
 
     def _element_force(self, u, sl):
+        """f_ai = sum_q dN_aj P~_ij: the first Piola stress with the element-mean volumetric
+        part, weighted, P~ = w (mu F + (J dU - mu) F^-T), dU = lam ln Jbar / Jbar (the
+        pointwise -mu F^-T and the volumetric V dU dJbar/du folded into one stress)."""
         mu, lam = self.mu, self.lam
         F, J, Finv, dN, w, Jbar = self._kin(u, sl)
-        dn = np.einsum("eqaj,eqji->eqai", dN, Finv)  # spatial gradients dN_a/dx_i
-        V = self.asm.volumes[sl]
-        ge = np.einsum("eq,eqai->eai", w * J, dn) / V[:, None, None]  # dJbar/du_ai
         dU = lam * np.log(Jbar) / Jbar
-        fe = mu * (np.einsum("eq,eqij,eqaj->eai", w, F, dN) - np.einsum("eq,eqai->eai", w, dn))
-        return fe + (V * dU)[:, None, None] * ge
+        P = w[..., None, None] * (
+            mu * F + (dU[:, None] * J - mu)[..., None, None] * np.swapaxes(Finv, 2, 3)
+        )
+        return np.einsum("eqaj,eqij->eai", dN, P, optimize=True)
 
     def tangent(self, u: np.ndarray) -> sp.csr_matrix:
         """d2W/du2 (N/mm), symmetric; at u = 0 the linear tier's P2-P0 stiffness."""
         mu, lam, a = self.mu, self.lam, self.asm
-        eye = np.eye(3)[None, None, None]
 
         def gen():
             for sl in a._chunks():
                 _F, J, Finv, dN, w, Jbar = self._kin(u, sl)
-                dn = np.einsum("eqaj,eqji->eqai", dN, Finv)
+                e, q = w.shape
+                flat = np.matmul(dN, Finv).reshape(e, q, 30)  # dN_a/dx_i, (e, q, (a i))
                 V = a.volumes[sl]
                 wJ = w * J
-                ge = np.einsum("eq,eqai->eai", wJ, dn) / V[:, None, None]
+                ge = np.einsum("eq,eqm->em", wJ, flat, optimize=True) / V[:, None]
                 lnJ = np.log(Jbar)
                 dU = lam * lnJ / Jbar
                 ddU = lam * (1.0 - lnJ) / Jbar**2
-                e = len(V)
-                blk = mu * self._G(sl)[:, :, :, None, None] * eye
-                flat = dn.reshape(e, -1, 30)  # (e, q, (a, i))
-                # sum_q c dn_(a i) dn_(b k) by batched matmul, once per weight
-                M = np.matmul(np.swapaxes(flat * (dU[:, None] * wJ)[..., None], 1, 2), flat)
-                blk += M.reshape(e, 10, 3, 10, 3).transpose(0, 1, 3, 2, 4)
-                cross = w * mu - dU[:, None] * wJ  # weights dn_bi dn_ak: (a k), (b i) swapped
-                M = np.matmul(np.swapaxes(flat * cross[..., None], 1, 2), flat)
-                blk += M.reshape(e, 10, 3, 10, 3).transpose(0, 1, 3, 4, 2)
-                g = ge.reshape(e, 30)
-                gg = ((V * ddU)[:, None, None] * g[:, :, None] * g[:, None, :]).reshape(
-                    e, 10, 3, 10, 3
-                )
-                blk += gg.transpose(0, 1, 3, 2, 4)
-                yield sl, blk
+                # in the ((a i), (b k)) layout, by batched matmul: sum_q dU wJ dn_ai dn_bk
+                # and V ddU ge_ai ge_bk as one more point, then the term with i and k
+                # swapped (weights mu w - dU wJ) and mu G_ab delta_ik
+                ext = np.concatenate([flat, ge[:, None, :]], axis=1)
+                c = np.concatenate([dU[:, None] * wJ, (V * ddU)[:, None]], axis=1)
+                M = np.matmul(np.swapaxes(ext * c[..., None], 1, 2), ext).reshape(e, 10, 3, 10, 3)
+                cross = w * mu - dU[:, None] * wJ
+                M2 = np.matmul(np.swapaxes(flat * cross[..., None], 1, 2), flat)
+                M += M2.reshape(e, 10, 3, 10, 3).transpose(0, 1, 4, 3, 2)
+                G = mu * self._G(sl)
+                for i in range(3):
+                    M[:, :, i, :, i] += G
+                yield sl, np.ascontiguousarray(M.transpose(0, 1, 3, 2, 4))  # (e, a, b, i, k)
 
         return a._blocks(gen())
 
@@ -131,6 +127,24 @@ class Hyperelastic:
             vol = self.lam * np.log(Jbar)[:, None, None, None] / Jbar[:, None, None, None]
             out.append(self.mu * (F - FiT) + vol * J[:, :, None, None] * FiT)
         return np.concatenate(out)
+
+
+def _det_inv(F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """det F and F^-1 of a stack of 3 x 3 matrices by cofactors (14x numpy.linalg's det and
+    inv on these stacks). Raises :class:`FESolveError` where det F <= 0, before dividing."""
+    f = [[F[..., i, j] for j in range(3)] for i in range(3)]
+    cof = np.empty_like(F)  # the adjugate, cof[..., j, i] the cofactor of F_ij
+    for i in range(3):
+        for j in range(3):
+            i1, i2, j1, j2 = (i + 1) % 3, (i + 2) % 3, (j + 1) % 3, (j + 2) % 3
+            cof[..., j, i] = f[i1][j1] * f[i2][j2] - f[i1][j2] * f[i2][j1]
+    J = f[0][0] * cof[..., 0, 0] + f[0][1] * cof[..., 1, 0] + f[0][2] * cof[..., 2, 0]
+    if not np.all(J > 0.0):
+        raise FESolveError(
+            f"{int(np.sum(~(J > 0.0)))} quadrature points turned inside out (det F <= 0): "
+            "the step was too large for the mesh"
+        )
+    return J, cof / J[..., None, None]
 
 
 def skfem_tangent(nodes: np.ndarray, tets: np.ndarray, u: np.ndarray, mat: Material):
