@@ -12,6 +12,11 @@ the hinge. The walls within half the teeth's distance of the hinge (the lobe's t
 bends with the hinge rather than turning with the beam) are left out. Everything is measured
 on the unrolled outer surface, where a pore's neighbour in the ring is exactly its mirror
 image and the beam's mid-line is the line X = R pi / n.
+
+This per-design form, on 4000 points with the facing wall interpolated exactly, is the
+reference: the FE data's theta_c and r were measured with it, and the cheap tier's
+vectorised construction (:func:`metagen.part.features.contact_rows`, a tabulated wall and a
+strided moving wall, 250x faster a design) is tested against it, so the two are kept apart.
 """
 
 from __future__ import annotations
