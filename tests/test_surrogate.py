@@ -13,7 +13,7 @@ from metagen.design import Design
 from metagen.errors import ParameterError
 from metagen.io.sweep import read_csv
 from metagen.model import params_from_design
-from metagen.model.params import PAPER_K, PAPER_KB, extrapolation
+from metagen.model.params import PAPER_K, PAPER_KB
 from metagen.model.surrogate import OUTSIDE_SD, Z90, load, matern52
 from metagen.part.features import Features, toothed_rows
 from metagen.search import surrogate_fit as sf
@@ -112,7 +112,7 @@ def test_the_band_widens_away_from_the_fe_data(shipped):
     far = p.predict(p.X[:1] + 50.0 * p.lengthscale)[1]
     assert np.all(near < 0.5 * p.prior_sd())
     assert far[0] == pytest.approx(p.prior_sd(), rel=1e-6)
-    assert extrapolation(Design(r_outer=14.0)) == [
+    assert params_from_design(Design(r_outer=14.0)).source["extrapolation"] == [
         "r_outer = 14 (the FE data has the paper's 12.5)"
     ]
     assert shipped.domain_sd(p.X[:5]).max() < OUTSIDE_SD

@@ -324,20 +324,6 @@ def surrogate_inputs(design: Design) -> np.ndarray:
     return inputs(f, _paper_geometry()["features"].__dict__)[0]
 
 
-def _rows_of(design: Design) -> dict:
-    f = Features.of(design).arrays()
-    return constant_rows(f, f)
-
-
-def extrapolation(design: Design) -> list[str]:
-    """How this design departs from the FE data the surrogate was fitted on: radii beyond
-    the stated tolerances of the paper's (every FE design had the paper's), or k_b's
-    predictive sd above :data:`~metagen.model.surrogate.OUTSIDE_SD` of its prior's (far from
-    every FE point). Y enters the model directly and is not an extrapolation."""
-    why = str(_rows_of(design)["outside"][0])
-    return [why] if why else []
-
-
 def surrogate_text(name: str, sd: float) -> str:
     from .surrogate import Z90, load
 
@@ -369,11 +355,16 @@ def params_from_design(design: Design, youngs: float | None = None) -> ModelPara
     model's floor, so the column reaches no self-contact, and the source says why.
 
     Exact at the paper's design by construction (its constants are the paper's); a design
-    outside the FE data is labelled an extrapolation by :func:`extrapolation`.
+    outside the FE data is labelled an extrapolation, with the reason, in
+    ``source["extrapolation"]`` (radii beyond the stated tolerances of the paper's, which
+    every FE design had, or k_b's predictive sd above
+    :data:`~metagen.model.surrogate.OUTSIDE_SD` of its prior's, far from every FE point; Y
+    enters the model directly and is not an extrapolation).
     """
     y = PAPER_Y if youngs is None else youngs
     _within("youngs", y)
-    rows = _rows_of(design)
+    f = Features.of(design).arrays()
+    rows = constant_rows(f, f)
     mapped = not bool(rows["at_paper"][0])
     values = {
         k: float(rows[k][0]) * (y / PAPER_Y if k in ("k", "kb") else 1.0)

@@ -231,7 +231,7 @@ class _QuarterGrid:
         Each extremum is found on every STRIDE-th point first, then on every point within
         two coarse steps of the coarse one and of the best coarse point beyond those (two
         near-equal peaks, the lobe's tip and the hinge, do occur): the full grid's indices
-        on 400 000 random designs over the search box, 7x faster."""
+        on 400 000 random designs over the search box, 5.5x faster."""
         X, Z = self.points(A, B, C, RR, self.coarse)
         rad2 = X * X + Z * Z
         span = np.arange(-2 * self.STRIDE, 2 * self.STRIDE + 1)
