@@ -118,14 +118,8 @@ def test_the_two_pass_landmarks_are_the_full_grids():
     c, R = rng.uniform(3.5, 5.4, (n, 1)), np.full((n, 1), 12.5)
     # and the designs where the lobe's tip and the hinge nearly tie for the peak (found by
     # a 400 000-design scan; a one-window refinement took the tip for the hinge there)
-    a[:2, 0], b[:2, 0], c[:2, 0] = (
-        [-0.18515936, -0.16094358],
-        [0.25356994, 0.08069957],
-        [
-            3.54005436,
-            5.10093634,
-        ],
-    )
+    a[:2, 0], b[:2, 0] = [-0.18515936, -0.16094358], [0.25356994, 0.08069957]
+    c[:2, 0] = [3.54005436, 5.10093634]
     want = _full_grid_landmarks(a, b, c, R, grid)
     got = grid.landmarks(a, b, c, R)[:3]
     for w, g in zip(want, got, strict=True):
@@ -168,9 +162,39 @@ def test_a_memo_gives_what_the_function_gives_and_computes_each_row_once():
     assert len(memo.store) <= 100 and np.array_equal(
         memo(*cols)["theta_c"], want["theta_c"], equal_nan=True
     )
-    plain = RowMemo(compliance_rows)  # an array-valued function
+    plain = RowMemo(compliance_rows)  # an array-valued function: computed, then read back
     g = (cols[0], cols[1], cols[2], cols[3], cols[4], np.full(60, 7.5), np.full(60, 10.025))
-    assert np.array_equal(plain(*g), compliance_rows(*g)) and np.array_equal(
-        plain(*g), compliance_rows(*g)
-    )
+    direct = compliance_rows(*g)
+    assert np.array_equal(plain(*g), direct)
+    assert np.array_equal(plain(*(v[:30] for v in g)), direct[:30]) and len(plain.store) == 60
     assert len(memo(*(c[:0] for c in cols))["theta_c"]) == 0
+
+
+def test_a_memo_shared_by_threads_stays_right_while_it_starts_over():
+    """A threaded Dask worker runs searches side by side on one memo: starting over (past
+    the limit) must not pull rows from under a call that is reading them."""
+    import threading
+
+    from metagen.part.features import RowMemo
+
+    memo = RowMemo(lambda x, y: {"s": x + y, "d": x - y}, limit=1500)
+    rng = np.random.default_rng(0)
+    pool = rng.integers(0, 3000, (40, 1000)).astype(float)
+    errors = []
+
+    def work(seed):
+        r = np.random.default_rng(seed)
+        try:
+            for _ in range(60):
+                x = pool[r.integers(len(pool))]
+                got = memo(x, 2.0 * x)
+                assert np.array_equal(got["s"], 3.0 * x) and np.array_equal(got["d"], -x)
+        except Exception as exc:  # noqa: BLE001 - reported below, with the thread's error
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work, args=(s,)) for s in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []

@@ -92,37 +92,40 @@ class RowMemo:
     """A pure function of N rows of float columns, its results kept by input row: a row seen
     before (to the bit) is not computed again. Repeated searches in one process (the
     verified bench's targets, the API in a loop) share most of their candidates: over the
-    search's tests half the rows were repeats. Bounded: past ``limit`` rows it starts over."""
+    search's tests half the rows were repeats. Bounded: past ``limit`` rows it starts over.
+    Safe to share between threads (a threaded Dask worker): a call reads one snapshot of the
+    store, and starting over replaces the store rather than emptying it under a reader."""
 
     def __init__(self, fn, limit: int = 200_000):
-        self.fn, self.limit, self.store = fn, limit, {}
+        self.fn, self.limit, self.store, self.names = fn, limit, {}, None
 
     def __call__(self, *cols):
         X = np.stack(np.broadcast_arrays(*(np.atleast_1d(np.asarray(c, float)) for c in cols)), 1)
         keys = [r.tobytes() for r in X]
-        todo = [i for i, k in enumerate(keys) if k not in self.store]
+        store = self.store
+        todo = [i for i, k in enumerate(keys) if k not in store]
         if len(todo) == len(keys):  # nothing known (the first call, or no rows)
             got = self.fn(*X.T)
-            self._keep(keys, got)
+            self._remember(store, dict(zip(keys, self._rows(got), strict=True)))
             return got
         new = {}
         if todo:
-            got = self.fn(*X[todo].T)
-            named = got if isinstance(got, dict) else {"": got}
-            new = {keys[i]: tuple(v[j] for v in named.values()) for j, i in enumerate(todo)}
-        rows = [new[k] if k in new else self.store[k] for k in keys]
+            new = dict(zip([keys[i] for i in todo], self._rows(self.fn(*X[todo].T)), strict=True))
+        rows = [new[k] if k in new else store[k] for k in keys]
         out = {n: np.array([r[j] for r in rows]) for j, n in enumerate(self.names)}
-        if len(self.store) + len(new) > self.limit:
-            self.store.clear()
-        self.store.update(new)
+        self._remember(store, new)
         return out if self.names != [""] else out[""]
 
-    def _keep(self, keys, got):
+    def _rows(self, got):
         named = got if isinstance(got, dict) else {"": got}
-        if len(self.store) + len(keys) > self.limit:
-            self.store.clear()
         self.names = list(named)
-        self.store.update(zip(keys, zip(*named.values(), strict=True), strict=True))
+        return zip(*named.values(), strict=True)
+
+    def _remember(self, store, new):
+        if len(store) + len(new) > self.limit:
+            self.store = new  # a new store; readers of the old one keep theirs
+        else:
+            store.update(new)
 
 
 def feature_rows(a, b, c, pores, r_outer, r_inner, pitch_z, hinge_mm, tip) -> dict:
