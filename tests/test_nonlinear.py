@@ -15,18 +15,10 @@ from scipy.special import ellipe, ellipk
 from metagen.fe.blocks import box, tube
 from metagen.fe.elasticity import Assembler
 from metagen.fe.errors import FESolveError
+from metagen.fe.factor import PARDISO_FROM, Analysis, Patterns, factor
 from metagen.fe.hyper import Hyperelastic, skfem_tangent
 from metagen.fe.material import RESIN, Material
-from metagen.fe.nonlinear import (
-    PARDISO_FROM,
-    Analysis,
-    Patterns,
-    Plates,
-    Problem,
-    factor,
-    follow,
-    free_map,
-)
+from metagen.fe.nonlinear import Plates, Problem, follow, free_map
 
 
 def _cube(n=2):

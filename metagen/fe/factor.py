@@ -1,0 +1,213 @@
+"""Sparse symmetric factorisations with their inertia, shared by the linear and the
+nonlinear FE tiers: MKL PARDISO (through pypardiso's library) for large systems, SuperLU
+for small ones or where MKL is missing."""
+
+from __future__ import annotations
+
+import functools
+import glob
+import os
+import sys
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from .errors import FESolveError
+
+# unknowns: below this SuperLU is as fast. Measured here (one thread) a factorisation and a
+# solve, SuperLU / PARDISO / PARDISO on a shared analysis: 3.7k 0.03 / 0.04 / 0.012 s,
+# 15k 0.6-0.9 / 0.30 / 0.16 s, the bulk tube's 18k 2.1 / 0.35 / 0.21 s
+PARDISO_FROM = 3000
+
+
+class Analysis:
+    """PARDISO's symbolic phase (METIS ordering and the factor's structure) of one sparsity
+    pattern, shared by up to ``SLOTS`` numeric factorisations of that pattern kept at once
+    (PARDISO's maxfct / mnum). A path's tangents all have one pattern, and the analysis was
+    half of every factorisation: a one-layer wedge's tangent (31 k unknowns) 0.35 s analysed
+    and factored, 0.18 s factored on a kept analysis; four layers (72 k) 0.95 s, 0.55 s."""
+
+    SLOTS = 8
+
+    def __init__(self, A: sp.csr_matrix):
+        self._lib = _pardiso_library()
+        self.n = A.shape[0]
+        self.indptr, self.indices = A.indptr.copy(), A.indices.copy()
+        self._ia = (A.indptr + 1).astype(np.int32)
+        self._ja = (A.indices + 1).astype(np.int32)
+        self._pt = np.zeros(64, dtype=np.int64)
+        # iparm[0] = 0: every other entry is MKL's default for a symmetric indefinite matrix
+        # (METIS ordering, Bunch-Kaufman pivots within supernodes, perturbed at 1e-8 where
+        # too small); iparm[22] returns the number of negative pivots
+        self.iparm = np.zeros(64, dtype=np.int32)
+        self._free = list(range(self.SLOTS, 0, -1))
+        self._call(11, 1, A.data, np.zeros((self.n, 1)))
+
+    def matches(self, A: sp.csr_matrix) -> bool:
+        return (
+            A.shape[0] == self.n
+            and A.indices.shape == self.indices.shape
+            and np.array_equal(A.indptr, self.indptr)
+            and np.array_equal(A.indices, self.indices)
+        )
+
+    @property
+    def free_slots(self) -> int:
+        return len(self._free)
+
+    def acquire(self) -> int | None:
+        return self._free.pop() if self._free else None
+
+    def release(self, slot: int) -> None:
+        try:
+            self._call(0, slot, np.zeros(1), np.zeros((self.n, 1)))
+        finally:
+            self._free.append(slot)
+
+    def _call(self, phase: int, slot: int, data: np.ndarray, b: np.ndarray) -> np.ndarray:
+        import ctypes
+
+        b = np.asfortranarray(b, dtype=float)
+        x = np.zeros_like(b)
+        err = ctypes.c_int32(0)
+        i32, f64 = ctypes.POINTER(ctypes.c_int32), ctypes.POINTER(ctypes.c_double)
+
+        def byref(v):
+            return ctypes.byref(ctypes.c_int32(v))
+
+        self._lib(
+            self._pt.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)),
+            byref(self.SLOTS),
+            byref(slot),
+            byref(-2),  # real symmetric indefinite
+            byref(phase),
+            byref(self.n),
+            data.ctypes.data_as(f64),
+            self._ia.ctypes.data_as(i32),
+            self._ja.ctypes.data_as(i32),
+            np.zeros(1, np.int32).ctypes.data_as(i32),
+            byref(b.shape[1]),
+            self.iparm.ctypes.data_as(i32),
+            byref(0),
+            b.ctypes.data_as(f64),
+            x.ctypes.data_as(f64),
+            ctypes.byref(err),
+        )
+        if err.value != 0:
+            raise FESolveError(f"PARDISO could not factor the tangent (error {err.value})")
+        return x
+
+    def __del__(self):
+        # MKL holds PARDISO's factors outside Python's heap: free them with the object, or
+        # every factorisation of a long path stays allocated (a coarse run grew to 24 GB)
+        if getattr(self, "_pt", None) is not None and self._pt.any():
+            try:
+                self._call(-1, 1, np.zeros(1), np.zeros((self.n, 1)))
+            except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to free
+                pass
+
+
+class Patterns:
+    """The PARDISO analysis of the last sparsity pattern met: a new pattern (a border that
+    gained or lost an entry) is analysed anew, the old analysis freed with its last factor."""
+
+    def __init__(self):
+        self._last: Analysis | None = None
+
+    def analysis(self, A: sp.csr_matrix) -> Analysis:
+        if self._last is None or not self._last.matches(A):
+            self._last = Analysis(A)
+        return self._last
+
+
+class Factor:
+    """A symmetric factorisation with its inertia: MKL PARDISO (symmetric indefinite, with
+    METIS ordering) for large systems where pypardiso is installed, else SuperLU factoring
+    symmetrically without pivoting. ``negative``: the number of negative eigenvalues (None
+    where not known). ``patterns``: where given, PARDISO's analysis is kept there and shared
+    by every factor of the same pattern."""
+
+    def __init__(self, K: sp.spmatrix, patterns: Patterns | None = None):
+        self.n = K.shape[0]
+        self.negative = None
+        try:
+            if self.n < PARDISO_FROM:
+                raise ImportError  # small: SuperLU is faster
+            _pardiso_library()
+        except ImportError:
+            self._superlu(K)
+        else:
+            self._pardiso(K, patterns or Patterns())
+
+    def _pardiso(self, K, patterns: Patterns):
+        self.kind = "PARDISO"
+        # scaling with weighted matching, which this once asked for without effect, factored
+        # a 45k tangent 1.5x slower here for the same residual (2.9e-12 against 3.4e-12); the
+        # residual decides convergence anyway, so a perturbed pivot costs iterations, not
+        # accuracy
+        A = sp.triu(K, format="csr")
+        A.sort_indices()
+        an = patterns.analysis(A)
+        slot = an.acquire()
+        if slot is None:  # every slot holds a live factor: this one analyses on its own
+            an = Analysis(A)
+            slot = an.acquire()
+        self._an, self._data = an, np.ascontiguousarray(A.data, dtype=float)
+        try:
+            an._call(22, slot, self._data, np.zeros((self.n, 1)))
+        except FESolveError:
+            an._free.append(slot)
+            raise
+        self._slot = slot
+        self.negative = int(an.iparm[22])
+
+    def _superlu(self, K):
+        self.kind = "SuperLU"
+        try:
+            lu = spla.splu(
+                sp.csc_matrix(K),
+                permc_spec="MMD_AT_PLUS_A",
+                diag_pivot_thresh=0.0,
+                options={"SymmetricMode": True},
+            )
+        except RuntimeError as exc:
+            raise FESolveError(f"the tangent is singular ({exc})") from exc
+        if np.array_equal(lu.perm_r, lu.perm_c):
+            self.negative = int(np.sum(lu.U.diagonal() < 0.0))
+        self._lu = lu
+
+    def __del__(self):
+        slot = getattr(self, "_slot", None)
+        if slot is not None:
+            try:
+                self._an.release(slot)
+            except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to free
+                pass
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self.kind == "PARDISO":
+            b = np.asarray(b, float)
+            x = self._an._call(33, self._slot, self._data, b.reshape(self.n, -1))
+            return x.reshape(b.shape)
+        return self._lu.solve(b)
+
+
+@functools.cache
+def _pardiso_library():
+    """MKL's PARDISO entry point, found once a process (ImportError without pypardiso).
+    pypardiso looks for MKL's runtime on every solver it makes (ctypes' find_library, then
+    a recursive glob of the environment): 0.3 s a factorisation here, which a nonlinear path
+    pays hundreds of times. Its own variable, PYPARDISO_MKL_RT, skips the search; set it to
+    what that search would find, then borrow the loaded library's PARDISO."""
+    import pypardiso
+
+    if not os.environ.get("PYPARDISO_MKL_RT"):
+        found = sorted(glob.glob(f"{sys.prefix}/[Ll]ib*/**/*mkl_rt*", recursive=True), key=len)
+        if found:
+            os.environ["PYPARDISO_MKL_RT"] = found[0]
+    return pypardiso.PyPardisoSolver(mtype=-2)._mkl_pardiso
+
+
+def factor(K: sp.spmatrix, patterns: Patterns | None = None) -> Factor:
+    return Factor(K, patterns)
