@@ -317,12 +317,20 @@ def test_the_mesh_time_limit_grows_with_the_work():
     assert mesh_time_limit(Design(), MeshSize().scaled(0.5)) > 7 * MESH_TIME_LIMIT_S
 
 
-def test_singular_solve_is_an_error_not_a_number():
+@pytest.mark.parametrize("h, kind", [(1.0, "SuperLU"), (0.5, "PARDISO")])
+def test_singular_solve_is_an_error_not_a_number(h, kind):
+    """Both factorisations the tier uses (SuperLU for small systems, PARDISO's Cholesky from
+    PARDISO_FROM unknowns) factor a singular K_ff without complaint; the probe solve says so."""
+    if kind == "PARDISO":
+        pytest.importorskip("pypardiso")
     # frictionless plates hold a bar only axially: it can slide and spin
-    mesh = mesh_bar(1.0, 10.0, 1.0)
+    mesh = mesh_bar(1.0, 10.0, h)
     K = Assembler(mesh.nodes, mesh.tets).stiffness(RESIN)
+    held = Constrained(Frames(mesh, K), compression(1.0))
+    assert held.factor().kind == kind
+    loose = Constrained(Frames(mesh, K), compression(1.0, plates="frictionless"))
     with pytest.raises(FESolveError, match="singular") as err:
-        Constrained(Frames(mesh, K), compression(1.0, plates="frictionless")).solve()
+        loose.solve()
     assert err.value.exit_code == 1
 
 

@@ -313,6 +313,23 @@ def test_the_tangents_inertia_turns_negative_at_eulers_load():
     assert negatives == {0.9: 0, 1.1: 1}
 
 
+def test_the_positive_definite_factor_solves_without_refinement_and_refuses_an_indefinite():
+    """The linear tier's K_ff is SPD: PARDISO's Cholesky. Its solves run no refinement step
+    (iparm[6]: the steps taken; two on every solve was pypardiso's default and tripled a
+    solve's time) and still solve to round-off; an indefinite matrix is refused."""
+    pytest.importorskip("pypardiso")
+    n = PARDISO_FROM + 1
+    lap = sp.diags([-np.ones(n - 1), 2.0 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csr")
+    f = factor(lap + 0.01 * sp.eye(n, format="csr"), spd=True)
+    assert f.kind == "PARDISO" and f.negative == 0
+    b = np.random.default_rng(1).standard_normal(n)
+    x = f.solve(b)
+    assert np.linalg.norm(lap @ x + 0.01 * x - b) < 1e-12 * np.linalg.norm(b)
+    assert f._an.iparm[6] == 0
+    with pytest.raises(FESolveError, match="could not factor"):
+        factor(lap - 0.5 * sp.eye(n, format="csr"), spd=True)
+
+
 def test_factors_sharing_one_analysis_each_solve_their_own_matrix_and_count_its_inertia():
     """PARDISO's analysis is kept per pattern and shared by every factor of it, up to its
     slots and beyond (a factor past the last slot analyses on its own): each factor alive

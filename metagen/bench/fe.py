@@ -64,9 +64,11 @@ def run_fe(quick: bool = False, progress=None) -> dict:
 def solver_comparison(level: str = "default") -> list[dict]:
     """Each sparse direct solver this machine has, on the paper design's compression K_ff
     at ``level`` (symmetric positive definite): factor and one solve, and the residual
-    against SuperLU's answer. SuperLU (scipy, what the tier uses) always; PARDISO
-    (pypardiso), CHOLMOD (scikit-sparse) and cholespy where installed, else the row says
-    so: a solver is adopted by this measurement, not by name."""
+    against SuperLU's answer. SuperLU (scipy) always; MKL PARDISO as the FE tiers call it
+    (:class:`~metagen.fe.factor.Factor`: Cholesky, METIS, refinement only after a perturbed
+    pivot) and as pypardiso's own solver calls it (two refinement steps on every solve),
+    CHOLMOD (scikit-sparse) and cholespy where installed, else the row says so: a solver is
+    adopted by this measurement, not by name."""
     import numpy as np
     import scipy.sparse.linalg as spla
 
@@ -88,9 +90,21 @@ def solver_comparison(level: str = "default") -> list[dict]:
         )
         return lu.solve
 
-    def pardiso():
+    def tiers():
+        from ..fe.factor import Factor, _pardiso_library
+
+        _pardiso_library()  # found once a process: not a factorisation's cost
+        f = Factor(K, spd=True)
+        if f.kind != "PARDISO":
+            raise ImportError
+        return f.solve
+
+    def pypardiso_defaults():
         import pypardiso
 
+        from ..fe.factor import _pardiso_library
+
+        _pardiso_library()  # sets PYPARDISO_MKL_RT: pypardiso's own search is not timed
         solver = pypardiso.PyPardisoSolver(mtype=2)
         A = __import__("scipy.sparse", fromlist=["triu"]).triu(K, format="csr")
         solver.factorize(A)
@@ -117,7 +131,8 @@ def solver_comparison(level: str = "default") -> list[dict]:
     rows, ref = [], None
     for name, make in (
         ("SuperLU (scipy)", superlu),
-        ("PARDISO (pypardiso)", pardiso),
+        ("PARDISO (MKL, as the FE tiers call it)", tiers),
+        ("PARDISO (pypardiso's defaults)", pypardiso_defaults),
         ("CHOLMOD (scikit-sparse)", cholmod),
         ("cholespy", cholespy),
     ):

@@ -19,6 +19,7 @@ from .errors import FESolveError
 # solve, SuperLU / PARDISO / PARDISO on a shared analysis: 3.7k 0.03 / 0.04 / 0.012 s,
 # 15k 0.6-0.9 / 0.30 / 0.16 s, the bulk tube's 18k 2.1 / 0.35 / 0.21 s
 PARDISO_FROM = 3000
+INDEFINITE, SPD = -2, 2  # PARDISO's matrix types: real symmetric indefinite, and positive definite
 
 
 class Analysis:
@@ -30,23 +31,29 @@ class Analysis:
 
     SLOTS = 8
 
-    def __init__(self, A: sp.csr_matrix):
+    def __init__(self, A: sp.csr_matrix, mtype: int = INDEFINITE):
         self._lib = _pardiso_library()
-        self.n = A.shape[0]
+        self.n, self.mtype = A.shape[0], mtype
         self.indptr, self.indices = A.indptr.copy(), A.indices.copy()
         self._ia = (A.indptr + 1).astype(np.int32)
         self._ja = (A.indices + 1).astype(np.int32)
         self._pt = np.zeros(64, dtype=np.int64)
-        # iparm[0] = 0: every other entry is MKL's default for a symmetric indefinite matrix
-        # (METIS ordering, Bunch-Kaufman pivots within supernodes, perturbed at 1e-8 where
-        # too small); iparm[22] returns the number of negative pivots
+        # iparm[0] = 0: the analysis fills every entry with MKL's default for the matrix
+        # type (METIS ordering; for an indefinite matrix Bunch-Kaufman pivots within
+        # supernodes, perturbed at 1e-8 where too small); iparm[22] returns the number of
+        # negative pivots. One default is then changed: iparm[7], the iterative refinement
+        # steps, from 2 to 0, which refines only where a pivot was perturbed. Two steps on
+        # every solve made each solve three (MKL reports them in iparm[6]): the default
+        # mesh's K_ff 90 -> 28 ms a solve, the residual 2.3e-13 either way
         self.iparm = np.zeros(64, dtype=np.int32)
         self._free = list(range(self.SLOTS, 0, -1))
         self._call(11, 1, A.data, np.zeros((self.n, 1)))
+        self.iparm[7] = 0
 
-    def matches(self, A: sp.csr_matrix) -> bool:
+    def matches(self, A: sp.csr_matrix, mtype: int = INDEFINITE) -> bool:
         return (
-            A.shape[0] == self.n
+            mtype == self.mtype
+            and A.shape[0] == self.n
             and A.indices.shape == self.indices.shape
             and np.array_equal(A.indptr, self.indptr)
             and np.array_equal(A.indices, self.indices)
@@ -80,7 +87,7 @@ class Analysis:
             self._pt.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)),
             byref(self.SLOTS),
             byref(slot),
-            byref(-2),  # real symmetric indefinite
+            byref(self.mtype),
             byref(phase),
             byref(self.n),
             data.ctypes.data_as(f64),
@@ -95,7 +102,7 @@ class Analysis:
             ctypes.byref(err),
         )
         if err.value != 0:
-            raise FESolveError(f"PARDISO could not factor the tangent (error {err.value})")
+            raise FESolveError(f"PARDISO could not factor the matrix (error {err.value})")
         return x
 
     def __del__(self):
@@ -115,22 +122,25 @@ class Patterns:
     def __init__(self):
         self._last: Analysis | None = None
 
-    def analysis(self, A: sp.csr_matrix) -> Analysis:
-        if self._last is None or not self._last.matches(A):
-            self._last = Analysis(A)
+    def analysis(self, A: sp.csr_matrix, mtype: int = INDEFINITE) -> Analysis:
+        if self._last is None or not self._last.matches(A, mtype):
+            self._last = Analysis(A, mtype)
         return self._last
 
 
 class Factor:
-    """A symmetric factorisation with its inertia: MKL PARDISO (symmetric indefinite, with
-    METIS ordering) for large systems where pypardiso is installed, else SuperLU factoring
-    symmetrically without pivoting. ``negative``: the number of negative eigenvalues (None
-    where not known). ``patterns``: where given, PARDISO's analysis is kept there and shared
-    by every factor of the same pattern."""
+    """A symmetric factorisation with its inertia: MKL PARDISO (symmetric indefinite, or
+    Cholesky where ``spd`` says the matrix is positive definite; METIS ordering) for large
+    systems where pypardiso is installed, else SuperLU factoring symmetrically without
+    pivoting. ``negative``: the number of negative eigenvalues (None where not known).
+    ``patterns``: where given, PARDISO's analysis is kept there and shared by every factor
+    of the same pattern. A matrix that cannot be factored (singular; not positive definite
+    under ``spd``) raises :class:`FESolveError`."""
 
-    def __init__(self, K: sp.spmatrix, patterns: Patterns | None = None):
+    def __init__(self, K: sp.spmatrix, patterns: Patterns | None = None, *, spd: bool = False):
         self.n = K.shape[0]
         self.negative = None
+        self.mtype = SPD if spd else INDEFINITE
         try:
             if self.n < PARDISO_FROM:
                 raise ImportError  # small: SuperLU is faster
@@ -148,10 +158,10 @@ class Factor:
         # accuracy
         A = sp.triu(K, format="csr")
         A.sort_indices()
-        an = patterns.analysis(A)
+        an = patterns.analysis(A, self.mtype)
         slot = an.acquire()
         if slot is None:  # every slot holds a live factor: this one analyses on its own
-            an = Analysis(A)
+            an = Analysis(A, self.mtype)
             slot = an.acquire()
         self._an, self._data = an, np.ascontiguousarray(A.data, dtype=float)
         try:
@@ -160,7 +170,8 @@ class Factor:
             an._free.append(slot)
             raise
         self._slot = slot
-        self.negative = int(an.iparm[22])
+        # a Cholesky factor exists only for a positive definite matrix
+        self.negative = 0 if self.mtype == SPD else int(an.iparm[22])
 
     def _superlu(self, K):
         self.kind = "SuperLU"
@@ -172,7 +183,7 @@ class Factor:
                 options={"SymmetricMode": True},
             )
         except RuntimeError as exc:
-            raise FESolveError(f"the tangent is singular ({exc})") from exc
+            raise FESolveError(f"the matrix is singular ({exc})") from exc
         if np.array_equal(lu.perm_r, lu.perm_c):
             self.negative = int(np.sum(lu.U.diagonal() < 0.0))
         self._lu = lu
@@ -203,11 +214,15 @@ def _pardiso_library():
     import pypardiso
 
     if not os.environ.get("PYPARDISO_MKL_RT"):
-        found = sorted(glob.glob(f"{sys.prefix}/[Ll]ib*/**/*mkl_rt*", recursive=True), key=len)
+        # where the mkl wheel puts it first: the recursive walk of site-packages took
+        # 0.2-0.7 s here, a calibration's tenth
+        found = sorted(glob.glob(f"{sys.prefix}/[Ll]ib*/*mkl_rt*"), key=len) or sorted(
+            glob.glob(f"{sys.prefix}/[Ll]ib*/**/*mkl_rt*", recursive=True), key=len
+        )
         if found:
             os.environ["PYPARDISO_MKL_RT"] = found[0]
     return pypardiso.PyPardisoSolver(mtype=-2)._mkl_pardiso
 
 
-def factor(K: sp.spmatrix, patterns: Patterns | None = None) -> Factor:
-    return Factor(K, patterns)
+def factor(K: sp.spmatrix, patterns: Patterns | None = None, *, spd: bool = False) -> Factor:
+    return Factor(K, patterns, spd=spd)

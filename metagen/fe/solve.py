@@ -25,6 +25,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .errors import FESolveError
+from .factor import Factor
 from .geometry import FEMesh
 
 MIRROR, ANTI = "mirror", "anti"
@@ -144,17 +145,13 @@ class Constrained:
     def n_free(self) -> int:
         return len(self.free)
 
-    def factor(self):
-        """SuperLU of K_ff with a symmetric ordering and no pivoting (K_ff is SPD)."""
+    def factor(self) -> Factor:
+        """K_ff's symmetric factor (:class:`~metagen.fe.factor.Factor`: PARDISO's Cholesky,
+        K_ff being SPD, or SuperLU without pivoting for small systems)."""
         if self._lu is None:
             try:
-                self._lu = spla.splu(
-                    self.K_ff,
-                    permc_spec="MMD_AT_PLUS_A",
-                    diag_pivot_thresh=0.0,
-                    options={"SymmetricMode": True},
-                )
-            except RuntimeError as exc:  # "Factor is exactly singular"
+                self._lu = Factor(self.K_ff, spd=True)
+            except FESolveError as exc:  # singular, or not positive definite
                 raise FESolveError(
                     f"the stiffness matrix is singular ({exc}): the domain is not held against "
                     "rigid motion or the mesh has a loose piece"
