@@ -21,7 +21,7 @@ from .geometry import MeshSize
 from .material import RESIN, Material
 from .results import LEVELS, FEAnalysis, FECalibration, MeshStats, Mode
 
-FE_VERSION = 1
+FE_VERSION = 2  # 2: gmsh's curve integration at 1e-4 (fe/geometry.py), another mesh
 
 
 def cache_key(design: Design, level: str, material: Material = RESIN) -> str:

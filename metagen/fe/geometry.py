@@ -37,6 +37,13 @@ from .errors import MeshingError
 _GMSH_LOCK = threading.Lock()  # gmsh is one global state per process
 _GMSH_TO_SKFEM = np.array([0, 1, 2, 3, 4, 5, 6, 7, 9, 8])  # tet10: skfem's 8/9 edges swap
 SPLINE_TOL_MM = 0.003  # chord tolerance of the points the contour spline interpolates
+# gmsh's relative accuracy for the integral of 1 / size along each curve, which places the
+# curves' nodes: its default 1e-9 took 0.9-1.4 s of the 1D mesh on the paper's design, now
+# 0.2-0.3 s. The nodes move by about 1e-4 of an element; the mesh is another, equally fine
+# one (the paper's design at the default level 9740 -> 9638 elements, k_b -0.08 %, delta_b
+# -0.24 %; at most 0.8 % on three designs at two levels: the spread of any remeshing, well
+# inside the mesh convergence the calibration reports)
+LC_INTEGRATION_PRECISION = 1e-4
 REACH_MM = 4.0  # the size field looks this far for the voids that bound a ligament
 MIN_LIGAMENT_MM = 0.05  # thinner ligaments are refused: not printable, not meshable sensibly
 GEOM_TOL_MM = 1e-3  # a face whose bounding box is this thin in z is a z plane (the bar)
@@ -200,7 +207,17 @@ def size_field(design: Design, domain: Domain, size: MeshSize, box, carve: bool 
     if cells > 1_500_000:  # a coarser table for big domains: the field is smooth
         step *= (cells / 1_500_000) ** (1.0 / 3.0)
     axes = [np.linspace(lo[i], hi[i], max(2, int(math.ceil(ext[i] / step)) + 1)) for i in range(3)]
-    G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    G3 = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
+    G = G3.reshape(-1, 3)
+
+    def within(P: np.ndarray) -> tuple[slice, ...]:
+        """The block of grid points inside P's bounding box grown by ``reach``: the others
+        are farther than ``reach`` from every point of P."""
+        lo_p, hi_p = P.min(0) - reach, P.max(0) + reach
+        return tuple(
+            slice(np.searchsorted(a, lo_p[i], "left"), np.searchsorted(a, hi_p[i], "right"))
+            for i, a in enumerate(axes)
+        )
 
     u = sample_contour(design.a, design.b, design.c, 0.003)  # dense where it curves
     xy = contour_xy(u, design.a, design.b, design.c)
@@ -221,8 +238,16 @@ def size_field(design: Design, domain: Domain, size: MeshSize, box, carve: bool 
         P, r = P[keep], r[keep]
         if len(P) == 0 or np.any(P.min(0) > hi + reach) or np.any(P.max(0) < lo - reach):
             continue
-        # the bound keeps far points cheap (a k-d tree of a surface is slow far from it)
-        dists.append(cKDTree(P).query(G, workers=1, distance_upper_bound=reach)[0])
+        # the bound keeps far points cheap (a k-d tree of a surface is slow far from it);
+        # grid points outside the pore's box grown by the bound are not queried at all
+        near = within(P)
+        dist = np.full(G3.shape[:3], np.inf)
+        dist[near] = (
+            cKDTree(P)
+            .query(G3[near].reshape(-1, 3), workers=1, distance_upper_bound=reach)[0]
+            .reshape(dist[near].shape)
+        )
+        dists.append(dist.ravel())
         sharp = size.curvature * r < size.h_max
         sharp_p.append(P[sharp])
         sharp_h.append(size.curvature * r[sharp])
@@ -550,6 +575,7 @@ def _generate_with(gmsh, size: MeshSize, algorithm_3d: int) -> None:
         ("Mesh.SecondOrderLinear", 1),
         ("Mesh.HighOrderOptimize", 0),
         ("Mesh.Optimize", 1),
+        ("Mesh.LcIntegrationPrecision", LC_INTEGRATION_PRECISION),
     ):
         gmsh.option.setNumber(key, val)
     gmsh.model.mesh.generate(3)
