@@ -107,3 +107,45 @@ def test_min_beam_sets_c_as_a_design_does():
     res = evaluate(-0.21, 0.28, min_beam=np.array([2.0, 3.0]))
     for i, mb in enumerate((2.0, 3.0)):
         assert res.c[i] == Design(min_beam=mb).c
+
+
+def _compliance_one(a, b, c, pores, r_outer, r_inner, pitch_z):
+    """The beams' axial compliance of one design the plain way: the sector's material angle
+    on the tangent-plane grid by s(u) itself, np.interp onto (rho, z), two trapezoids."""
+    import math
+
+    from metagen.part.contour import s_of_u
+
+    psi = np.linspace(-math.pi / pores, math.pi / pores, 121)
+    zeta = np.linspace(-0.5 * pitch_z / r_inner, 0.5 * pitch_z / r_inner, 161)
+    material = np.empty(len(zeta))
+    for j, zj in enumerate(zeta):
+        x = r_outer * np.tan(psi)
+        y = zj * np.hypot(r_outer, x)
+        solid = np.hypot(x, y) >= s_of_u(np.arctan2(y, x), a, b, c)
+        material[j] = solid.mean() * 2.0 * math.pi / pores
+    rho = np.linspace(r_inner, r_outer, 17)
+    z = np.linspace(-0.5 * pitch_z, 0.5 * pitch_z, 161)
+    area = [np.trapezoid([np.interp(zk / r, zeta, material) * r for r in rho], rho) for zk in z]
+    return np.trapezoid(1.0 / np.asarray(area), z)
+
+
+def test_the_screens_compliance_is_the_plain_integral():
+    """compliance_rows (grouped by grid, the contour by one matrix product, the angle to
+    area map folded into one matrix) against the integral computed design by design."""
+    from metagen.part.features import compliance_rows
+
+    rng = np.random.default_rng(11)
+    n = 90  # two grids, each with more than one block of designs (CHUNK)
+    cols = (
+        rng.uniform(-0.3, 0.0, n),
+        rng.uniform(0.0, 0.4, n),
+        rng.uniform(3.0, 4.0, n),
+        np.repeat([8.0, 10.0], n // 2),
+        np.full(n, 12.5),
+        np.full(n, 7.5),
+        np.full(n, 10.025),
+    )
+    got = compliance_rows(*cols)
+    want = [_compliance_one(*row) for row in zip(*cols, strict=True)]
+    assert np.allclose(got, want, rtol=1e-12, atol=0.0)

@@ -28,7 +28,7 @@ import numpy as np
 
 from .contour import curvature, hinge_gaps, lobe_tip, s_of_u
 
-CHUNK = 96  # designs per block of the compliance grid (121 x 161 points each)
+CHUNK = 32  # designs per block of the compliance grid (121 x 161 points each; 96 spilled the cache)
 
 
 def compliance_rows(a, b, c, pores, r_outer, r_inner, pitch_z) -> np.ndarray:
@@ -46,22 +46,33 @@ def compliance_rows(a, b, c, pores, r_outer, r_inner, pitch_z) -> np.ndarray:
         zeta = np.linspace(-0.5 * p / ri, 0.5 * p / ri, 161)[None, :]
         x = R * np.tan(psi)
         y = zeta * np.hypot(R, x)
-        radius, u = np.hypot(x, y), np.arctan2(y, x)
-        cos4, cos8 = np.cos(4.0 * u), np.cos(8.0 * u)
+        # (zeta, psi): the angle psi, summed over below, on the contiguous axis
+        radius, u = np.hypot(x, y).T, np.arctan2(y, x).T
+        # s(u) = c (1 + a (cos 4u - 1) + b (cos 8u - 1)): one matrix product gives every
+        # member's contour radius at every grid point
+        basis = np.stack([np.ones_like(u), np.cos(4.0 * u) - 1.0, np.cos(8.0 * u) - 1.0])
+        basis = basis.reshape(3, -1)
         rho = np.linspace(ri, R, 17)[:, None]
         z = np.linspace(-0.5 * p, 0.5 * p, 161)[None, :]
-        # the sector's angle at (rho, z) is the tabulated one at zeta = z / rho: the linear
-        # interpolation's indices and weights are the same for every member of the group
+        # the sector's angle at (rho, z) is the tabulated one at zeta = z / rho, linearly
+        # interpolated, and the area at z its trapezoidal integral over rho: both linear in
+        # the tabulated angles and the same for every member of the group, so one matrix
+        # (zeta, z) takes a member's angles to its areas
         t = (z / rho - zeta[0, 0]) / (zeta[0, 1] - zeta[0, 0])
         i0 = np.clip(np.floor(t).astype(np.intp), 0, zeta.shape[1] - 2)
         w = t - i0
+        dr = np.diff(rho[:, 0])
+        trap = np.concatenate([dr, [0.0]]) / 2.0 + np.concatenate([[0.0], dr]) / 2.0
+        to_area = np.zeros((zeta.shape[1], z.shape[1]))
+        zi = np.broadcast_to(np.arange(z.shape[1]), i0.shape)
+        np.add.at(to_area, (i0, zi), (trap * rho[:, 0])[:, None] * (1.0 - w))
+        np.add.at(to_area, (i0 + 1, zi), (trap * rho[:, 0])[:, None] * w)
         for lo in range(0, len(members), CHUNK):
             m = members[lo : lo + CHUNK]
-            A, B, C = (v[m, None, None] for v in (a, b, c))
-            inside = radius < C * ((1.0 - (A + B)) + A * cos4 + B * cos8)
-            material = (~inside).mean(axis=1) * (2.0 * math.pi / n)
-            ang = material[:, i0] * (1.0 - w) + material[:, i0 + 1] * w  # (members, rho, z)
-            area = np.trapezoid(ang * rho, rho[:, 0], axis=1)
+            coef = np.stack([c[m], c[m] * a[m], c[m] * b[m]], axis=1)
+            solid = radius >= (coef @ basis).reshape(len(m), *radius.shape)
+            material = np.count_nonzero(solid, axis=2) * (2.0 * math.pi / n / radius.shape[1])
+            area = material @ to_area
             out[m] = np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0], axis=1)
     return out
 
