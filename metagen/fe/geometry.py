@@ -40,9 +40,11 @@ SPLINE_TOL_MM = 0.003  # chord tolerance of the points the contour spline interp
 # gmsh's relative accuracy for the integral of 1 / size along each curve, which places the
 # curves' nodes: its default 1e-9 took 0.9-1.4 s of the 1D mesh on the paper's design, now
 # 0.2-0.3 s. The nodes move by about 1e-4 of an element; the mesh is another, equally fine
-# one (the paper's design at the default level 9740 -> 9638 elements, k_b -0.08 %, delta_b
-# -0.24 %; at most 0.8 % on three designs at two levels: the spread of any remeshing, well
-# inside the mesh convergence the calibration reports)
+# one, and the constants move by the spread of any remeshing: the paper's design at the
+# default level 9740 -> 9638 elements, k_b -0.08 %, delta_b -0.24 % (at most 0.8 % on three
+# designs at two levels); eight of the sweep's hardest designs at the coarse level, k_b
+# within 0.7 % and delta_b 2.8 % where the same meshing attempt succeeds, up to 7 % and 5 %
+# where another does (three now mesh at an earlier attempt, one at a later; the README)
 LC_INTEGRATION_PRECISION = 1e-4
 REACH_MM = 4.0  # the size field looks this far for the voids that bound a ligament
 MIN_LIGAMENT_MM = 0.05  # thinner ligaments are refused: not printable, not meshable sensibly
@@ -210,6 +212,14 @@ def size_field(design: Design, domain: Domain, size: MeshSize, box, carve: bool 
     G3 = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)
     G = G3.reshape(-1, 3)
 
+    u = sample_contour(design.a, design.b, design.c, 0.003)  # dense where it curves
+    xy = contour_xy(u, design.a, design.b, design.c)
+    rad = 1.0 / np.maximum(curvature(u, design.a, design.b, design.c), 1e-9)
+    lam_out, lam_in = _lams(design, xy)
+    lam = np.linspace(lam_in, lam_out, 25)  # 0.25 mm apart: distances good to ~0.02 mm
+    # wider ligaments get (nearly) h_max anyway; the bound keeps the k-d tree queries cheap
+    reach = min(size.across * size.h_max, REACH_MM)
+
     def within(P: np.ndarray) -> tuple[slice, ...]:
         """The block of grid points inside P's bounding box grown by ``reach``: the others
         are farther than ``reach`` from every point of P."""
@@ -219,13 +229,6 @@ def size_field(design: Design, domain: Domain, size: MeshSize, box, carve: bool 
             for i, a in enumerate(axes)
         )
 
-    u = sample_contour(design.a, design.b, design.c, 0.003)  # dense where it curves
-    xy = contour_xy(u, design.a, design.b, design.c)
-    rad = 1.0 / np.maximum(curvature(u, design.a, design.b, design.c), 1e-9)
-    lam_out, lam_in = _lams(design, xy)
-    lam = np.linspace(lam_in, lam_out, 25)  # 0.25 mm apart: distances good to ~0.02 mm
-    # wider ligaments get (nearly) h_max anyway; the bound keeps the k-d tree queries cheap
-    reach = min(size.across * size.h_max, REACH_MM)
     top = design.lattice_height - 0.5 * design.pitch_z
     bot = -0.5 * design.pitch_z
     dists, sharp_p, sharp_h = [], [], []
