@@ -38,7 +38,7 @@ _GMSH_LOCK = threading.Lock()  # gmsh is one global state per process
 _GMSH_TO_SKFEM = np.array([0, 1, 2, 3, 4, 5, 6, 7, 9, 8])  # tet10: skfem's 8/9 edges swap
 SPLINE_TOL_MM = 0.003  # chord tolerance of the points the contour spline interpolates
 # gmsh's relative accuracy for the integral of 1 / size along each curve, which places the
-# curves' nodes: its default 1e-9 took 0.9-1.4 s of the 1D mesh on the paper's design, now
+# curves' nodes: its default 1e-9 took 0.9-1.6 s of the 1D mesh on the paper's design, now
 # 0.2-0.3 s. The nodes move by about 1e-4 of an element; the mesh is another, equally fine
 # one, and the constants move by the spread of any remeshing: the paper's design at the
 # default level 9740 -> 9638 elements, k_b -0.08 %, delta_b -0.24 % (at most 0.8 % on three
