@@ -102,6 +102,30 @@ def test_vectorised_assembly_matches_scikit_fem_to_round_off():
     assert abs(K - K.T).max() < 1e-12 * np.abs(K.data).max()
 
 
+def test_frames_turn_the_node_blocks_as_the_sparse_products_do():
+    """Frames.rotate on the assembler's node-block BSR (the blocks on the angular cuts
+    turned, the rest copied) is T^T A T to round-off, with the products' pattern."""
+    mesh = mesh_design(Design(), REDUCED, MeshSize(h_min=2.0, h_max=2.0), carve=False)
+    asm = Assembler(mesh.nodes, mesh.tets)
+    K = asm.stiffness(RESIN)
+    frames = Frames(mesh, K)
+    assert frames._turned.any() and not frames._turned.all()  # some nodes on the cuts
+    u = np.random.default_rng(1).normal(size=3 * mesh.n_nodes)
+    for csr, bsr in (
+        (K, asm.stiffness(RESIN, bsr=True)),
+        (asm.geometric(u, RESIN), asm.geometric(u, RESIN, bsr=True)),
+    ):
+        assert bsr.format == "bsr" and csr.format == "csr"
+        products = (frames.T.T @ csr @ frames.T).tocsr()
+        turned = frames.rotate(bsr)
+        # the same entries above round-off; fewer stored (what exact arithmetic zeroes)
+        assert turned.format == "csr" and turned.nnz <= products.nnz
+        big = [(abs(m) > 1e-13 * abs(m).max()).nnz for m in (products, turned)]
+        assert big[0] == big[1] and big[1] > 0.9 * products.nnz
+        assert closeness(products, turned) < 1e-14
+        assert closeness(products, frames.rotate(csr)) == 0.0  # CSR: the products themselves
+
+
 def test_plain_tube_against_closed_forms():
     """Y A / H with frictionless plates, G J / H with clamped ones. Both exact fields are at
     most quadratic, so P2 holds them: what is left is the curved geometry's error, which

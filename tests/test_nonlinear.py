@@ -330,6 +330,32 @@ def test_the_positive_definite_factor_solves_without_refinement_and_refuses_an_i
         factor(lap - 0.5 * sp.eye(n, format="csr"), spd=True)
 
 
+def test_mkl_threads_holds_the_calling_thread_to_its_count_and_gives_the_old_one_back():
+    """The calibration's two mesh levels run side by side on one MKL thread each: inside the
+    block MKL (PARDISO with it) sees that count, after it the process's own again, also when
+    the block raises; and a factor made inside still solves."""
+    pytest.importorskip("pypardiso")
+    from metagen.fe.factor import _mkl_runtime, mkl_threads
+
+    lib = _mkl_runtime()
+    before = lib.MKL_Get_Max_Threads()
+    lib.MKL_Set_Num_Threads(2)  # the tests' workers run one: give it something to restore
+    try:
+        with pytest.raises(RuntimeError), mkl_threads(1):
+            assert lib.MKL_Get_Max_Threads() == 1
+            raise RuntimeError
+        assert lib.MKL_Get_Max_Threads() == 2
+        n = PARDISO_FROM + 1
+        A = sp.diags([-np.ones(n - 1), 2.1 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1])
+        A = A.tocsr()
+        b = np.ones(n)
+        with mkl_threads(1):
+            x = factor(A, spd=True).solve(b)
+        assert np.linalg.norm(A @ x - b) < 1e-12 * np.linalg.norm(b)
+    finally:
+        lib.MKL_Set_Num_Threads(before)
+
+
 def test_factors_sharing_one_analysis_each_solve_their_own_matrix_and_count_its_inertia():
     """PARDISO's analysis is kept per pattern and shared by every factor of it, up to its
     slots and beyond (a factor past the last slot analyses on its own): each factor alive

@@ -28,6 +28,7 @@ from ..design import Design
 from .contact import contact_geometry
 from .elasticity import RESIN, Assembler, Material
 from .errors import FEError, FESolveError
+from .factor import mkl_threads
 from .forked import Forked, cores
 from .geometry import REDUCED, Domain, FEMesh, MeshSize, mesh_design
 from .results import COARSER, LEVELS, FEAnalysis, FECalibration, MeshStats, Mode  # noqa: F401
@@ -180,7 +181,7 @@ def analyze(
     t = time.perf_counter()
     stage("assemble")
     asm = Assembler(mesh.nodes, mesh.tets)
-    K = asm.stiffness(material)
+    K = asm.stiffness(material, bsr=True)  # Frames turns its blocks
     secs["assemble"] = time.perf_counter() - t
 
     n_ang = 1 if domain.phi_span is None else (2 * design.pores) // domain.phi_span
@@ -205,7 +206,7 @@ def analyze(
     u = constrained(compression(dz)).solve()
     work = _work(frames, u)  # = reaction x displacement
     axial = work / dz * n_ang / (dz * n_vert)  # N/mm, plate to plate
-    KG = frames.rotate(asm.geometric(u, material))
+    KG = frames.rotate(asm.geometric(u, material, bsr=True))
     secs["compression"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -293,8 +294,14 @@ def calibrate(design: Design, level: str = "default", progress=None, **kw) -> FE
 
     side_by_side = level in COARSER and cores() >= 2
     if side_by_side:  # the coarser level in a forked child, beside this one
-        child = Forked(lambda: analyze(design, COARSER[level], **kw))
-        res = analyze(design, level, progress=part(0.0, 1.0, level), **kw)
+        # one MKL thread each: two a process would spin on each other's cores
+        def coarser():
+            with mkl_threads(1):
+                return analyze(design, COARSER[level], **kw)
+
+        child = Forked(coarser)
+        with mkl_threads(1):
+            res = analyze(design, level, progress=part(0.0, 1.0, level), **kw)
         status, coarse = child.result()
         if status == "raised":
             raise coarse

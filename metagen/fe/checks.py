@@ -90,7 +90,7 @@ def euler_check(
     u = con.solve()
     force = float(u @ (K @ u))  # reaction at unit plate displacement
     # the modes have the plates' constraints with zero values: the same free dofs and factor
-    lam, _ = buckling(con, frames.rotate(asm.geometric(u, material)), 2)
+    lam, _ = buckling(con, frames.rotate(asm.geometric(u, material, bsr=True)), 2)
     Y, nu = material.youngs, material.poisson
     area, inertia = math.pi * radius**2, math.pi * radius**4 / 4.0
     pe = 4.0 * math.pi**2 * Y * inertia / length**2

@@ -86,17 +86,18 @@ class Assembler:
         self._indptr = np.concatenate([[0], np.cumsum(np.bincount(br, minlength=self.n_nodes))])
         self._indices = bc
 
-    def _blocks(self, elem_blocks) -> sp.csr_matrix:
+    def _blocks(self, elem_blocks, bsr: bool = False) -> sp.csr_matrix | sp.bsr_matrix:
         """Sum element 3x3 node blocks, an iterator of (element slice, (e, 10, 10, 3, 3)),
-        into the pattern and return CSR."""
+        into the pattern and return CSR (or the node-block BSR it is summed in, where
+        ``bsr``: :class:`~metagen.fe.solve.Frames` rotates the blocks themselves)."""
         data = np.zeros((self._nb, 9))
         for sl, blk in elem_blocks:
             data += self._scatter(sl) @ blk.reshape(-1, 9)
-        bsr = sp.bsr_matrix(
+        out = sp.bsr_matrix(
             (data.reshape(-1, 3, 3), self._indices, self._indptr),
             shape=(self.ndof, self.ndof),
         )
-        return bsr.tocsr()
+        return out if bsr else out.tocsr()
 
     def _scatter(self, sl: slice) -> sp.csr_matrix:
         """The 0/1 matrix summing a chunk's element blocks into the pattern's slots, made
@@ -115,8 +116,8 @@ class Assembler:
         for s in range(0, E, _CHUNK):
             yield slice(s, min(E, s + _CHUNK))
 
-    def stiffness(self, mat: Material) -> sp.csr_matrix:
-        """The P2-P0 stiffness (N/mm with mm and MPa)."""
+    def stiffness(self, mat: Material, *, bsr: bool = False) -> sp.csr_matrix | sp.bsr_matrix:
+        """The P2-P0 stiffness (N/mm with mm and MPa); node-block BSR where ``bsr``."""
         mu, lam = mat.mu, mat.lam
 
         def gen():
@@ -139,7 +140,7 @@ class Assembler:
                     L[:, :, i, :, i] += G
                 yield sl, np.ascontiguousarray(L.transpose(0, 1, 3, 2, 4))  # (e, a, b, i, j)
 
-        return self._blocks(gen())
+        return self._blocks(gen(), bsr)
 
     def element_pressure(self, u: np.ndarray, mat: Material) -> np.ndarray:
         """lam <div u>_e per element (the condensed pressure, tension positive)."""
@@ -154,8 +155,11 @@ class Assembler:
         p = self.element_pressure(u, mat)
         return 2.0 * mat.mu * eps + p[:, None, None, None] * np.eye(3)
 
-    def geometric(self, u: np.ndarray, mat: Material) -> sp.csr_matrix:
-        """Geometric (initial-stress) stiffness of the state u: int sigma_ij dv_k/dx_i dw_k/dx_j."""
+    def geometric(
+        self, u: np.ndarray, mat: Material, *, bsr: bool = False
+    ) -> sp.csr_matrix | sp.bsr_matrix:
+        """Geometric (initial-stress) stiffness of the state u: int sigma_ij dv_k/dx_i dw_k/dx_j
+        (node-block BSR where ``bsr``)."""
         sig = self.stress(u, mat)
 
         def gen():
@@ -174,7 +178,7 @@ class Assembler:
                     blk[:, :, :, i, i] = g
                 yield sl, blk
 
-        return self._blocks(gen())
+        return self._blocks(gen(), bsr)
 
     def energy(self, K: sp.spmatrix, u: np.ndarray) -> float:
         return 0.5 * float(u @ (K @ u))

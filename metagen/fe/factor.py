@@ -4,6 +4,8 @@ for small ones or where MKL is missing."""
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import functools
 import glob
 import os
@@ -73,8 +75,6 @@ class Analysis:
             self._free.append(slot)
 
     def _call(self, phase: int, slot: int, data: np.ndarray, b: np.ndarray) -> np.ndarray:
-        import ctypes
-
         b = np.asfortranarray(b, dtype=float)
         x = np.zeros_like(b)
         err = ctypes.c_int32(0)
@@ -204,13 +204,33 @@ class Factor:
         return self._lu.solve(b)
 
 
+@contextlib.contextmanager
+def mkl_threads(n: int):
+    """MKL (PARDISO) on at most ``n`` threads in the calling thread for the block, where MKL
+    is there. For work run side by side in processes: MKL's OpenMP threads spin for a while
+    after each parallel region, so two processes with two threads each on two cores steal
+    each other's time. Here `metagen calibrate --no-sensitivity` (its two mesh levels side
+    by side) reported 12.3-14.7 s with MKL's default two threads a process and 10.8-12.2 s
+    with MKL_NUM_THREADS=1 (four runs each, alternating; user CPU 24-28 s against 19-23 s)."""
+    try:
+        lib = _mkl_runtime()
+    except ImportError:  # no MKL: SuperLU, which runs on one thread
+        yield
+        return
+    before = lib.MKL_Set_Num_Threads_Local(ctypes.c_int(n))
+    try:
+        yield
+    finally:
+        lib.MKL_Set_Num_Threads_Local(ctypes.c_int(before))  # 0: back to the global count
+
+
+def _mkl_runtime():
+    """MKL's runtime library (ctypes), found once a process (see :func:`_pardiso_library`)."""
+    return _mkl_solver().libmkl
+
+
 @functools.cache
-def _pardiso_library():
-    """MKL's PARDISO entry point, found once a process (ImportError without pypardiso).
-    pypardiso looks for MKL's runtime on every solver it makes (ctypes' find_library, then
-    a recursive glob of the environment): 0.3 s a factorisation here, which a nonlinear path
-    pays hundreds of times. Its own variable, PYPARDISO_MKL_RT, skips the search; set it to
-    what that search would find, then borrow the loaded library's PARDISO."""
+def _mkl_solver():
     import pypardiso
 
     if not os.environ.get("PYPARDISO_MKL_RT"):
@@ -221,7 +241,17 @@ def _pardiso_library():
         )
         if found:
             os.environ["PYPARDISO_MKL_RT"] = found[0]
-    return pypardiso.PyPardisoSolver(mtype=-2)._mkl_pardiso
+    return pypardiso.PyPardisoSolver(mtype=-2)
+
+
+@functools.cache
+def _pardiso_library():
+    """MKL's PARDISO entry point, found once a process (ImportError without pypardiso).
+    pypardiso looks for MKL's runtime on every solver it makes (ctypes' find_library, then
+    a recursive glob of the environment): 0.3 s a factorisation here, which a nonlinear path
+    pays hundreds of times. Its own variable, PYPARDISO_MKL_RT, skips the search; set it to
+    what that search would find, then borrow the loaded library's PARDISO."""
+    return _mkl_solver()._mkl_pardiso
 
 
 def factor(K: sp.spmatrix, patterns: Patterns | None = None, *, spd: bool = False) -> Factor:

@@ -128,10 +128,10 @@ def _modes(design: Design, mesh: FEMesh, mat: Material):
     with the ends held: the paper's clamped pattern). Returns (odd mode, its critical strain,
     even mode, its critical strain)."""
     asm = Assembler(mesh.nodes, mesh.tets)
-    frames = Frames(mesh, asm.stiffness(mat))
+    frames = Frames(mesh, asm.stiffness(mat, bsr=True))
     dz = design.h0 / 2.0
     u = Constrained(frames, compression(dz)).solve()
-    KG = frames.rotate(asm.geometric(u, mat))
+    KG = frames.rotate(asm.geometric(u, mat, bsr=True))
     lam, modes = buckling(Constrained(frames, Conditions(ANTI, ANTI, ANTI)), KG, 1)
     even, emodes = buckling(Constrained(frames, Conditions(ANTI, ANTI, MIRROR)), KG, 1)
     return modes[:, 0], float(lam[0]), emodes[:, 0], float(even[0])

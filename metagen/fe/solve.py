@@ -83,13 +83,15 @@ class Frames:
     both horizontal axes; a frictionless plate: e_z; a clamped one: all), so the stiffness is
     rotated once, K~ = T^T K T, and each load case only picks its free rows and columns."""
 
-    def __init__(self, mesh: FEMesh, K: sp.csr_matrix):
+    def __init__(self, mesh: FEMesh, K: sp.csr_matrix | sp.bsr_matrix):
         self.mesh = mesh
         n = mesh.n_nodes
         Q = np.tile(np.eye(3), (n, 1, 1))  # columns: the node's local axes
+        self._turned = np.zeros(n, dtype=bool)  # nodes whose frame is not the global one
         for key, (ang, _pore) in mesh.phi_planes.items():
             c, s = math.cos(ang), math.sin(ang)
             Q[mesh.groups[key]] = np.array([[-s, c, 0.0], [c, s, 0.0], [0.0, 0.0, 1.0]]).T
+            self._turned[mesh.groups[key]] = True
         self.Q = Q
         rows = np.repeat(np.arange(3 * n).reshape(n, 3), 3, axis=1).ravel()
         cols = np.tile(np.arange(3 * n).reshape(n, 3), (1, 3)).ravel()
@@ -97,7 +99,25 @@ class Frames:
         self.K = self.rotate(K)
 
     def rotate(self, A: sp.spmatrix) -> sp.csr_matrix:
-        return (self.T.T @ A @ self.T).tocsr()
+        """T^T A T as CSR. A node-block BSR (:meth:`Assembler.stiffness` with ``bsr``) has
+        its blocks Q_i^T A_ij Q_j turned where node i or j is on a cut, the rest copied:
+        0.12 s on the default mesh's stiffness, against 0.35 s for the two sparse products
+        (the same matrix to round-off; zeros are dropped, as the products drop them)."""
+        if not (A.format == "bsr" and A.blocksize == (3, 3)):
+            return (self.T.T @ A @ self.T).tocsr()
+        rows = np.repeat(np.arange(A.shape[0] // 3), np.diff(A.indptr))
+        cols = A.indices
+        sel = np.flatnonzero(self._turned[rows] | self._turned[cols])
+        data = A.data.copy()
+        Q = self.Q
+        turned = np.matmul(np.matmul(Q[rows[sel]].transpose(0, 2, 1), data[sel]), Q[cols[sel]])
+        # what exact arithmetic zeroes (a diagonal block turned by an orthogonal pair: the
+        # geometric stiffness's) comes out at round-off of the block: zero it, as exact
+        turned[np.abs(turned) < 1e-14 * np.abs(turned).max(axis=(1, 2), keepdims=True)] = 0.0
+        data[sel] = turned
+        out = sp.bsr_matrix((data, cols, A.indptr), shape=A.shape).tocsr()
+        out.eliminate_zeros()
+        return out
 
 
 class Constrained:
@@ -137,7 +157,9 @@ class Constrained:
         self.fixed = np.flatnonzero(self.given_mask)
         self.given_values = local.ravel()[self.fixed]
         Kr = frames.K[self.free]
-        self.K_ff = Kr[:, self.free].tocsc()
+        # CSR: its products are a quarter faster than CSC's (the buckling's Lanczos makes
+        # two a step), and PARDISO takes its upper triangle as CSR
+        self.K_ff = Kr[:, self.free].tocsr()
         self.K_fp = Kr[:, self.fixed].tocsr()
         self._lu = None
 
@@ -181,9 +203,9 @@ class Constrained:
         ut[self.fixed] = self.given_values
         return self.frames.T @ ut
 
-    def reduce(self, A_rotated: sp.csr_matrix) -> sp.csc_matrix:
+    def reduce(self, A_rotated: sp.csr_matrix) -> sp.csr_matrix:
         """Another matrix, already rotated by :meth:`Frames.rotate`, on the same free dofs."""
-        return A_rotated[self.free][:, self.free].tocsc()
+        return A_rotated[self.free][:, self.free].tocsr()
 
     def expand(self, vf: np.ndarray) -> np.ndarray:
         """A free-dof vector (e.g. a mode) back to global interleaved displacements."""

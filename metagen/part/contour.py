@@ -14,6 +14,7 @@ their ligaments scale exactly with rho; pores of one column do not.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -214,6 +215,16 @@ def ligaments_at(
     return Ligaments(rho, circ_mid, circ, axial_mid, axial, diag)
 
 
+@functools.cache
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights, made once a process: numpy finds the 400 nodes
+    as a companion matrix's eigenvalues, 0.05 s a call (a calibration made four)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
 def void_volume(a, b, c, r_outer: float, r_inner: float) -> float:
     """Volume (mm^3) of one full pore's void between the walls, integrated from the contour.
 
@@ -223,8 +234,8 @@ def void_volume(a, b, c, r_outer: float, r_inner: float) -> float:
     Gauss-Legendre in polar coordinates about the pore's centre (converged to ~1e-12).
     """
     R = r_outer
-    gu, wu = np.polynomial.legendre.leggauss(400)
-    gr, wr = np.polynomial.legendre.leggauss(60)
+    gu, wu = _gauss_legendre(400)
+    gr, wr = _gauss_legendre(60)
     u = math.pi * (gu + 1.0)
     s = s_of_u(u, a, b, c)
     rho = 0.5 * (gr[None, :] + 1.0) * s[:, None]
