@@ -248,8 +248,10 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
 
 @pytest.mark.slow
 def test_an_interrupted_run_resumes_from_its_last_finished_experiment(tmp_path, monkeypatch):
+    import metagen.fe.rheometer as FR  # where run() and _compression() find them
+
     calls = {"compress": 0}
-    real_compress, real_twist = R.compress, R.twist
+    real_compress, real_twist = FR.compress, FR.twist
 
     def counting(*a, **k):
         calls["compress"] += 1
@@ -258,14 +260,17 @@ def test_an_interrupted_run_resumes_from_its_last_finished_experiment(tmp_path, 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(R, "compress", counting)
-    monkeypatch.setattr(R, "twist", interrupted)
+    monkeypatch.setattr(FR, "compress", counting)
+    monkeypatch.setattr(FR, "twist", interrupted)
+    # one process (the counts are this one's; on two cores the torque-free compression
+    # would run in a forked one: test_beside_the_clamped_compression_... covers that)
+    monkeypatch.setattr(R, "cores", lambda: 1)
     with pytest.raises(KeyboardInterrupt):
         R.run(SMALL, SHORT, cache=tmp_path)
     assert calls["compress"] == 1 and list(tmp_path.glob("*.partial.json"))
     # the clamped compression and its torsion starts must be recomputed (states are not
     # stored), the finished torsion would not be: here none finished, so both run
-    monkeypatch.setattr(R, "twist", real_twist)
+    monkeypatch.setattr(FR, "twist", real_twist)
     data = R.run(SMALL, SHORT, cache=tmp_path)
     assert not list(tmp_path.glob("*.partial.json")) and data["cached"] is False
     assert calls["compress"] == 3  # clamped again (the torsion needs its state), then free
@@ -437,6 +442,90 @@ def _turning_back(d):
     up = 0.7 * np.sqrt(np.maximum(d - 0.005, 0.0))
     top = 0.7 * math.sqrt(0.004)
     return np.where(d <= 0.009, up, top * (0.025 - d) / 0.016)
+
+
+def _slow_job(progress, save):
+    import time
+
+    save("free_so_far", [1, 2])
+    progress(0.25)  # after the checkpoint: the test stops it once it sees this
+    time.sleep(60.0)
+
+
+def _failing_job(progress, save):
+    raise ValueError("the child's own error")
+
+
+def test_the_process_beside_shares_its_progress_and_checkpoints_and_fails_as_it_fails(tmp_path):
+    """The torque-free compression's process (the fork beside the clamped side): its
+    progress reaches this process, its checkpoints go to its own record, its result and its
+    errors come back, and a stopped one is gone at once."""
+    import time
+
+    path = tmp_path / "key.free.partial.json"
+
+    def job(progress, save):
+        progress(0.5)
+        save("free_so_far", [1])
+        return {"records": [1, 2]}
+
+    beside = R._Beside(job, path)
+    assert beside.result(lambda: None) == {"records": [1, 2]}
+    assert beside.finished and beside.fraction == 0.5
+    assert json.loads(path.read_text()) == {"free_so_far": [1], "free": {"records": [1, 2]}}
+    with pytest.raises(ValueError, match="the child's own error"):
+        R._Beside(_failing_job, None).result(lambda: None)
+    slow = R._Beside(_slow_job, tmp_path / "slow.json")
+    t = time.monotonic()
+    while slow.fraction < 0.25 and time.monotonic() - t < 30:
+        time.sleep(0.01)
+    slow.stop()
+    assert time.monotonic() - t < 30 and not slow.finished
+    assert json.loads((tmp_path / "slow.json").read_text()) == {"free_so_far": [1, 2]}
+
+
+def test_beside_the_clamped_compression_the_torque_free_one_runs_in_its_own_process(
+    tmp_path, monkeypatch
+):
+    """On two cores the torque-free compression runs in a process beside the clamped one:
+    both curves come back whole, every step of both is counted, the progress reaches 1,
+    and its checkpoint is a record of its own, read back by the next run."""
+    import os
+
+    tiny = replace(SHORT, first_step=0.001)
+    design = Design(layers=1)
+    monkeypatch.setattr(R, "cores", lambda: 2)
+    pids, seen = set(), []
+    real = R._compression
+
+    def where(b, free_rotation, *a, **k):
+        pids.add((free_rotation, os.getpid()))
+        return real(b, free_rotation, *a, **k)
+
+    monkeypatch.setattr(R, "_compression", where)
+    both = R.run(
+        design,
+        tiny,
+        cache=tmp_path,
+        experiments=("clamped", "free"),
+        progress=lambda f, s: seen.append(f),
+    )
+    assert (
+        both["compression"]["delta"] == both["compression_clamped"]["delta"] == [0.0, 0.001, 0.002]
+    )
+    assert both["compression"]["twist_rad"][-1] != 0.0  # the top turned: free to rotate
+    assert both["solver"]["steps"] == 4 and not both["solver"]["failures"]
+    assert seen[-1] == pytest.approx(1.0) and seen == sorted(seen)
+    assert (True, os.getpid()) not in pids and (False, os.getpid()) in pids
+    free = json.loads(next(tmp_path.glob("*.free.partial.json")).read_text())
+    assert (
+        free["free"]["records"]
+        == json.loads(
+            next(p for p in tmp_path.glob("*.partial.json") if ".free." not in p.name).read_text()
+        )["free"]["records"]
+    )
+    again = R.run(design, tiny, cache=tmp_path, experiments=("free",))
+    assert again["cached"] and again["compression"] == both["compression"]
 
 
 def test_the_onset_law_is_fitted_on_the_twists_first_rise_only():

@@ -212,16 +212,21 @@ def mkl_threads(n: int):
     each other's time. Here `metagen calibrate --no-sensitivity` (its two mesh levels side
     by side) reported 12.3-14.7 s with MKL's default two threads a process and 10.8-12.2 s
     with MKL_NUM_THREADS=1 (four runs each, alternating; user CPU 24-28 s against 19-23 s)."""
-    try:
-        lib = _mkl_runtime()
-    except ImportError:  # no MKL: SuperLU, which runs on one thread
-        yield
-        return
-    before = lib.MKL_Set_Num_Threads_Local(ctypes.c_int(n))
+    before = mkl_threads_here(n)
     try:
         yield
     finally:
-        lib.MKL_Set_Num_Threads_Local(ctypes.c_int(before))  # 0: back to the global count
+        mkl_threads_here(before)
+
+
+def mkl_threads_here(n: int) -> int:
+    """Set MKL's thread count for the calling thread (0: the process's own count again);
+    returns the previous setting (0 where none was set, or where there is no MKL)."""
+    try:
+        lib = _mkl_runtime()
+    except ImportError:  # no MKL: SuperLU, which runs on one thread
+        return 0
+    return int(lib.MKL_Set_Num_Threads_Local(ctypes.c_int(n)))
 
 
 def _mkl_runtime():

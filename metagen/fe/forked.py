@@ -43,9 +43,13 @@ class Forked:
                 os._exit(code)
         os.close(wfd)
 
-    def result(self, limit: float | None = None) -> tuple[str, object]:
+    def result(
+        self, limit: float | None = None, *, tick: Callable[[], object] | None = None
+    ) -> tuple[str, object]:
         """("ok", value), ("raised", exception), ("timeout", seconds) past ``limit``, or
-        ("died", None) when the child ended without a word (a crash in a C library)."""
+        ("died", None) when the child ended without a word (a crash in a C library).
+        ``tick``, when given, is called about once a second while the child works (a
+        progress bar's update)."""
         chunks = []
         deadline = None if limit is None else time.monotonic() + limit
         out: tuple[str, object] = ("timeout", limit)
@@ -54,7 +58,11 @@ class Forked:
                 left = None if deadline is None else deadline - time.monotonic()
                 if left is not None and left <= 0:
                     break
-                if not select.select([self._rfd], [], [], left)[0]:
+                wait = left if tick is None else min(1.0, 1.0 if left is None else left)
+                if not select.select([self._rfd], [], [], wait)[0]:
+                    if tick is not None and (deadline is None or time.monotonic() < deadline):
+                        tick()
+                        continue
                     break
                 chunk = os.read(self._rfd, 1 << 20)
                 if not chunk:  # the child closed its end: whole, or it died
@@ -66,12 +74,19 @@ class Forked:
                 chunks.append(chunk)
         finally:
             os.close(self._rfd)
+            self._rfd = None
             try:
                 os.kill(self._pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
             os.waitpid(self._pid, 0)
         return out
+
+    def stop(self) -> None:
+        """Kill the child and forget it (the caller is leaving: an error, an interrupt);
+        nothing where its result was taken already."""
+        if self._rfd is not None:
+            self.result(0.0)
 
 
 def cores() -> int:

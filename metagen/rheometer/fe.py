@@ -19,9 +19,11 @@ The result is a plain dict with the stable keys of issue 16 (``compression``,
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
+import struct
 import time
 from dataclasses import asdict
 from pathlib import Path
@@ -29,6 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from ..design import Design
+from ..fe.factor import mkl_threads, mkl_threads_here
+from ..fe.forked import cores
 from ..fe.rheometer_settings import DOMAINS, RHEOMETER_VERSION, Settings
 
 # the FE stack (gmsh, scikit-fem, scipy's sparse solvers) is imported where a run computes:
@@ -323,6 +327,10 @@ def run(
     partial = {}
     if part_path is not None and part_path.exists():
         partial = json.loads(part_path.read_text())
+    # the torque-free compression's own record, where it ran beside the rest (see below)
+    free_path = None if cache is None else Path(cache) / f"{key}.free.partial.json"
+    if free_path is not None and free_path.exists():
+        partial.update(json.loads(free_path.read_text()))
 
     def save(name: str, value) -> None:
         partial[name] = value
@@ -333,9 +341,15 @@ def run(
     weights = {"mesh": 0.05, "clamped": 0.25, "torsion": 0.2, "free": 0.5}
     done = {"mesh": 0.0, "free": 0.0, "clamped": 0.0, "torsion": 0.0}
 
+    beside = None  # the torque-free compression's process, where it runs beside this one
+
     def tick(stage):
         def f(x):
             done[stage] = min(1.0, x)
+            if beside is not None:
+                done["free"] = beside.fraction
+                if beside.finished:  # this process is alone now: back to both cores
+                    mkl_threads_here(0)
             if progress is not None:
                 progress(sum(weights[k] * done[k] for k in weights), stage)
 
@@ -382,58 +396,81 @@ def run(
                 ok = r is not None and math.isfinite(r)  # records of old runs held NaN
                 stats["failures"].append({"experiment": name, **s, "residual": r if ok else None})
 
-    # the paper's protocol: the torsions start from the *clamped* pre-compression, so that
-    # compression runs first (keeping the torsions' starting states), then the torsions at a
-    # fixed gap, then the torque-free compression (the twist; the longest: its soft mode
-    # makes every step past the onset a hard one)
-    kept = {}
-    if needs["clamped"]:
-        result, kept = _compression(b, False, keep, tick("clamped"), "clamped_so_far", save)
-        save("clamped", result)
-    clamped = partial.get("clamped") or _not_run()
-    tick("clamped")(1.0)
-    # --- torsions at a fixed gap from the clamped states
-    torsion, tors_curves, tors_reasons = [], {}, {}
-    for k, d in enumerate(keep):
-        name = f"torsion@{d:g}"
-        if name not in partial and d in kept:
-            tt = time.perf_counter()
-            r, stp, sst = twist(
-                b, kept[d], d, progress=lambda x, k=k: tick("torsion")((k + x) / max(1, len(keep)))
-            )
-            save(
-                name,
-                {
-                    "records": r,
-                    "steps": [asdict(s) for s in stp],
-                    "stats": sst,
-                    "seconds": time.perf_counter() - tt,
-                },
-            )
-        if name not in partial:
-            cr = clamped["records"][-1]
-            tors_reasons[f"{d:g}"] = (
-                f"the clamped compression stopped at delta = {cr['delta']:.4f} "
-                f"({clamped['why']['reason']}) before this pre-compression"
-            )
-            continue
-        tr = partial[name]
-        torsion.append(moduli(design, settings, tr["records"], d))
-        tors_curves[f"{d:g}"] = _columns(tr["records"])
-        account(name, tr["steps"], tr["stats"])
-    if "torsion" not in experiments:
-        for d in settings.torsion_deltas:
-            tors_reasons[f"{d:g}"] = "not asked for (--experiments)"
-    kept.clear()
-    tick("torsion")(1.0)
-    # --- torque-free compression (the top free to turn: the twist)
-    if needs["free"]:
+    def free_compression(progress_free, save_free) -> dict:
         ts = time.perf_counter()
         bf, seed = free_seed(b)
         ts = time.perf_counter() - ts
-        result, _kept = _compression(bf, True, (), tick("free"), "free_so_far", save)
+        result, _kept = _compression(bf, True, (), progress_free, "free_so_far", save_free)
         result["seed"], result["seconds"] = seed, result["seconds"] + ts
-        save("free", result)
+        return result
+
+    def clamped_and_torsions():
+        kept = {}
+        if needs["clamped"]:
+            result, kept = _compression(b, False, keep, tick("clamped"), "clamped_so_far", save)
+            save("clamped", result)
+        clamped = partial.get("clamped") or _not_run()
+        tick("clamped")(1.0)
+        # --- torsions at a fixed gap from the clamped states
+        torsion, tors_curves, tors_reasons = [], {}, {}
+        for k, d in enumerate(keep):
+            name = f"torsion@{d:g}"
+            if name not in partial and d in kept:
+                tt = time.perf_counter()
+                r, stp, sst = twist(
+                    b,
+                    kept[d],
+                    d,
+                    progress=lambda x, k=k: tick("torsion")((k + x) / max(1, len(keep))),
+                )
+                save(
+                    name,
+                    {
+                        "records": r,
+                        "steps": [asdict(s) for s in stp],
+                        "stats": sst,
+                        "seconds": time.perf_counter() - tt,
+                    },
+                )
+            if name not in partial:
+                cr = clamped["records"][-1]
+                tors_reasons[f"{d:g}"] = (
+                    f"the clamped compression stopped at delta = {cr['delta']:.4f} "
+                    f"({clamped['why']['reason']}) before this pre-compression"
+                )
+                continue
+            tr = partial[name]
+            torsion.append(moduli(design, settings, tr["records"], d))
+            tors_curves[f"{d:g}"] = _columns(tr["records"])
+            account(name, tr["steps"], tr["stats"])
+        if "torsion" not in experiments:
+            for d in settings.torsion_deltas:
+                tors_reasons[f"{d:g}"] = "not asked for (--experiments)"
+        kept.clear()
+        tick("torsion")(1.0)
+        return clamped, torsion, tors_curves, tors_reasons
+
+    # the paper's protocol: the torsions start from the *clamped* pre-compression, so that
+    # compression runs first (keeping the torsions' starting states), then the torsions at a
+    # fixed gap; the torque-free compression (the twist; the longest: its soft mode makes
+    # every step past the onset a hard one) needs neither, so on two cores it runs beside
+    # them in a forked process (:class:`_Beside`), else after them
+    if needs["free"] and needs["clamped"] and cores() >= 2:
+        beside = _Beside(free_compression, free_path)
+    try:
+        with mkl_threads(1) if beside is not None else contextlib.nullcontext():
+            clamped, torsion, tors_curves, tors_reasons = clamped_and_torsions()
+    except BaseException:
+        if beside is not None:
+            beside.stop()
+        raise
+    # --- torque-free compression (the top free to turn: the twist)
+    if beside is not None:
+        record = beside.result(lambda: tick("free")(beside.fraction))
+        tick("free")(beside.fraction)
+        save("free", record)
+    elif needs["free"]:
+        save("free", free_compression(tick("free"), save))
     free = partial.get("free") or _not_run()
     account("compression", free["steps"], free["stats"])
     account("compression_clamped", clamped["steps"], clamped["stats"])
@@ -525,6 +562,78 @@ def run(
     data["compute_seconds"] = None if None in times else float(sum(times))
     if done_path is not None and experiments == set(EXPERIMENTS):
         write_all({done_path: json.dumps(data).encode()})
-        if part_path.exists():
-            part_path.unlink()
+        for path in (part_path, free_path):
+            if path.exists():
+                path.unlink()
     return data
+
+
+class _Beside:
+    """The torque-free compression in a forked process beside this one's clamped
+    compression and torsions, each process on one MKL thread while both run (two a
+    process would spin on each other's cores), the survivor back on the machine's count
+    once the other is done. ``job(progress, save)`` runs in the child; its checkpoints go
+    to its own partial record ``path`` (this process writes the other one), which a
+    resumed run reads back; its progress (0..1) is shared through a page of memory."""
+
+    def __init__(self, job, path: Path | None):
+        import mmap
+
+        from ..fe.forked import Forked
+
+        self._shared = mmap.mmap(-1, 24)  # child's fraction, child done, parent done
+        own: dict = {}
+
+        def save(name: str, value) -> None:
+            from ..io.atomic import write_all
+
+            own[name] = value
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write_all({path: json.dumps(own).encode()})
+
+        def progress(x: float) -> None:
+            self._put(0, min(1.0, x))
+            if self._get(2) and not alone[0]:  # the clamped side finished: both cores
+                mkl_threads_here(0)
+                alone[0] = True
+
+        def child():
+            mkl_threads_here(1)
+            try:
+                out = job(progress, save)
+                save("free", out)
+                return out
+            finally:
+                self._put(1, 1.0)
+
+        alone = [False]
+        self._child = Forked(child)
+
+    def _put(self, i: int, v: float) -> None:
+        struct.pack_into("d", self._shared, 8 * i, v)
+
+    def _get(self, i: int) -> float:
+        return struct.unpack_from("d", self._shared, 8 * i)[0]
+
+    @property
+    def fraction(self) -> float:
+        return self._get(0)
+
+    @property
+    def finished(self) -> bool:
+        return self._get(1) > 0.0
+
+    def result(self, tick) -> dict:
+        """Tell the child it is alone now, wait for it (``tick()`` about once a second) and
+        return its record; raise what it raised."""
+        self._put(2, 1.0)
+        status, value = self._child.result(tick=tick)
+        if status == "raised":
+            raise value
+        if status != "ok":
+            raise RuntimeError(f"the torque-free compression's process stopped ({status})")
+        return value
+
+    def stop(self) -> None:
+        self._child.stop()
