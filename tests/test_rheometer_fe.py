@@ -485,15 +485,18 @@ def test_the_process_beside_shares_its_progress_and_checkpoints_and_fails_as_it_
 
 
 def test_beside_the_clamped_compression_the_torque_free_one_runs_in_its_own_process(
-    tmp_path, monkeypatch
+    tmp_path, monkeypatch, small_body
 ):
     """On two cores the torque-free compression runs in a process beside the clamped one:
     both curves come back whole, every step of both is counted, the progress reaches 1,
     and its checkpoint is a record of its own, read back by the next run."""
     import os
 
-    tiny = replace(SHORT, first_step=0.001)
-    design = Design(layers=1)
+    import metagen.fe.rheometer as FR
+
+    monkeypatch.setattr(FR, "body", lambda *a, **k: small_body)  # built once a run
+    # the plumbing, not the seed (test_the_torque_free_compression_is_seeded_...): 5 s less
+    monkeypatch.setattr(FR, "free_seed", lambda b: (b, {"mode": "the clamped body's"}))
     monkeypatch.setattr(R, "cores", lambda: 2)
     pids, seen = set(), []
     real = R._compression
@@ -504,27 +507,22 @@ def test_beside_the_clamped_compression_the_torque_free_one_runs_in_its_own_proc
 
     monkeypatch.setattr(R, "_compression", where)
     both = R.run(
-        design,
-        tiny,
+        SMALL,
+        SHORT,
         cache=tmp_path,
         experiments=("clamped", "free"),
         progress=lambda f, s: seen.append(f),
     )
-    assert (
-        both["compression"]["delta"] == both["compression_clamped"]["delta"] == [0.0, 0.001, 0.002]
-    )
+    assert both["compression"]["delta"] == both["compression_clamped"]["delta"] == [0.0, 0.002]
     assert both["compression"]["twist_rad"][-1] != 0.0  # the top turned: free to rotate
-    assert both["solver"]["steps"] == 4 and not both["solver"]["failures"]
+    assert both["solver"]["steps"] == 2 and not both["solver"]["failures"]
     assert seen[-1] == pytest.approx(1.0) and seen == sorted(seen)
     assert (True, os.getpid()) not in pids and (False, os.getpid()) in pids
-    free = json.loads(next(tmp_path.glob("*.free.partial.json")).read_text())
-    assert (
-        free["free"]["records"]
-        == json.loads(
-            next(p for p in tmp_path.glob("*.partial.json") if ".free." not in p.name).read_text()
-        )["free"]["records"]
-    )
-    again = R.run(design, tiny, cache=tmp_path, experiments=("free",))
+    records = {p.name: json.loads(p.read_text()) for p in tmp_path.glob("*.partial.json")}
+    own = next(v for k, v in records.items() if ".free." in k)
+    rest = next(v for k, v in records.items() if ".free." not in k)
+    assert own["free"]["records"] == rest["free"]["records"] and "clamped" not in own
+    again = R.run(SMALL, SHORT, cache=tmp_path, experiments=("free",))
     assert again["cached"] and again["compression"] == both["compression"]
 
 
