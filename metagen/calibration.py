@@ -289,34 +289,6 @@ def params_for(
 NECK_ERROR_MM = 0.05  # the print error a hinge may carry (half the Form 2's resolution)
 
 
-def _side_by_side(jobs: dict) -> dict:
-    """Each of ``jobs`` (name -> function of nothing) run, its value by name: the first in
-    a forked child beside this process where there are two cores, each on one MKL thread
-    (two analyses a process would spin on each other's cores). An exception raised in
-    either is raised here."""
-    from .fe.factor import mkl_threads
-    from .fe.forked import Forked, cores
-
-    names = list(jobs)
-    if len(names) < 2 or cores() < 2:
-        return {n: jobs[n]() for n in names}
-
-    def alone(fn):
-        with mkl_threads(1):
-            return fn()
-
-    child = Forked(lambda: alone(jobs[names[0]]))
-    try:
-        out = {n: alone(jobs[n]) for n in names[1:]}
-    finally:
-        status, value = child.result()
-    if status == "raised":
-        raise value
-    if status != "ok":
-        raise RuntimeError(f"the analysis of {names[0]} beside this one stopped ({status})")
-    return {names[0]: value, **out}
-
-
 def sensitivity(
     design: Design,
     level: str = "coarse",
@@ -350,7 +322,9 @@ def sensitivity(
             designs[name] = replace(design, c=c, min_beam=None)  # c itself, not min_beam's
         except ParameterError as exc:
             sides[name] = {"c_mm": c, "delta_b": None, "reason": str(exc)}
-    onsets = _side_by_side(
+    from .fe.forked import side_by_side
+
+    onsets = side_by_side(
         {
             name: (lambda d=d: fe_calibration(d, level)[0].result.delta_b)
             for name, d in designs.items()

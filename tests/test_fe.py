@@ -332,6 +332,42 @@ def test_a_mesher_that_runs_on_is_stopped_and_the_next_attempt_tried(monkeypatch
     assert str(err.value).count("not tried (timed out)") == len(fe_geometry.ATTEMPTS) - 4
 
 
+def _raise(message):
+    raise ValueError(message)
+
+
+def _sleep_then(value):
+    import time
+
+    time.sleep(60.0)
+    return value
+
+
+def test_jobs_side_by_side_come_back_by_name_and_fail_as_either_fails():
+    """The calibration's two mesh levels and the sensitivity's two hinges run side by side
+    (the first job in a forked child where there are two cores): each value under its name;
+    what either raised is raised; this side's error stops the child at once; a child that
+    dies is an error naming its job."""
+    import os
+    import time
+
+    from metagen.fe.forked import cores, side_by_side
+
+    out = side_by_side({"child": os.getpid, "here": os.getpid})
+    assert out["here"] == os.getpid() and list(out) == ["child", "here"]
+    assert (out["child"] != os.getpid()) == (cores() >= 2)
+    with pytest.raises(ValueError, match="in the child"):
+        side_by_side({"a": lambda: _raise("in the child"), "b": lambda: 2})
+    t = time.monotonic()
+    with pytest.raises(ValueError, match="in this process"):
+        side_by_side({"a": lambda: _sleep_then(1), "b": lambda: _raise("in this process")})
+    assert time.monotonic() - t < 30
+    if cores() >= 2:
+        with pytest.raises(FESolveError, match="the first job stopped"):
+            side_by_side({"the first job": lambda: os._exit(3), "b": lambda: 2})
+    assert side_by_side({"only": lambda: 3}) == {"only": 3}
+
+
 def test_the_mesh_time_limit_grows_with_the_work():
     from metagen.fe.geometry import MESH_TIME_LIMIT_S, MeshSize, mesh_time_limit
 

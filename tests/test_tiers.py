@@ -161,28 +161,6 @@ def test_calibrate_reports_the_stable_keys_and_caches(tmp_path, monkeypatch):
     assert tiers.fe_calibration(Design(layers=2), "coarse", cached_only=True) is None
 
 
-def _raise(message):
-    raise ValueError(message)
-
-
-def test_the_sensitivitys_two_sides_run_side_by_side_and_fail_as_either_fails():
-    """The two hinge variants are calibrated at once (one in a forked child where there are
-    two cores): each value comes back under its name, and what either raised is raised."""
-    import os
-
-    from metagen.calibration import _side_by_side
-    from metagen.fe.forked import cores
-
-    out = _side_by_side({"child": os.getpid, "here": os.getpid})
-    assert out["here"] == os.getpid() and list(out) == ["child", "here"]
-    assert (out["child"] != os.getpid()) == (cores() >= 2)
-    with pytest.raises(ValueError, match="in the child"):
-        _side_by_side({"a": lambda: _raise("in the child"), "b": lambda: 2})
-    with pytest.raises(ValueError, match="in this process"):
-        _side_by_side({"a": lambda: 1, "b": lambda: _raise("in this process")})
-    assert _side_by_side({"only": lambda: 3}) == {"only": 3}
-
-
 def test_a_cached_lookup_of_an_uncalibrated_design_imports_no_fe(tmp_path):
     import subprocess
     import sys

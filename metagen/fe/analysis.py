@@ -28,8 +28,7 @@ from ..design import Design
 from .contact import contact_geometry
 from .elasticity import RESIN, Assembler, Material
 from .errors import FEError, FESolveError
-from .factor import mkl_threads
-from .forked import Forked, cores
+from .forked import cores, side_by_side
 from .geometry import REDUCED, Domain, FEMesh, MeshSize, mesh_design
 from .results import COARSER, LEVELS, FEAnalysis, FECalibration, MeshStats, Mode  # noqa: F401
 from .solve import (
@@ -292,21 +291,15 @@ def calibrate(design: Design, level: str = "default", progress=None, **kw) -> FE
             return None
         return lambda f, name: progress(lo + (hi - lo) * f, f"{label} mesh: {name}")
 
-    side_by_side = level in COARSER and cores() >= 2
-    if side_by_side:  # the coarser level in a forked child, beside this one
-        # one MKL thread each: two a process would spin on each other's cores
-        def coarser():
-            with mkl_threads(1):
-                return analyze(design, COARSER[level], **kw)
-
-        child = Forked(coarser)
-        with mkl_threads(1):
-            res = analyze(design, level, progress=part(0.0, 1.0, level), **kw)
-        status, coarse = child.result()
-        if status == "raised":
-            raise coarse
-        if status != "ok":
-            raise FESolveError(f"the {COARSER[level]} mesh's analysis stopped ({status})")
+    if level in COARSER and cores() >= 2:  # the coarser level in a forked child, beside this one
+        coarser = f"the {COARSER[level]} mesh's analysis"
+        done = side_by_side(
+            {
+                coarser: lambda: analyze(design, COARSER[level], **kw),
+                level: lambda: analyze(design, level, progress=part(0.0, 1.0, level), **kw),
+            }
+        )
+        coarse, res = done[coarser], done[level]
     else:
         share = COARSE_SHARE if level in COARSER else 0.0
         coarse = (

@@ -89,6 +89,37 @@ class Forked:
             self.result(0.0)
 
 
+def side_by_side(jobs: dict[str, Callable[[], object]]) -> dict[str, object]:
+    """Each job's value by its name. Where there are two cores the first runs in a forked
+    child beside this process, which runs the rest; each process holds MKL to one thread
+    while both work (MKL's spinning threads would take each other's cores). Else one after
+    the other here. What a job raised is raised here; where this process's side raises, the
+    child is stopped; a child that ends without a word is an FESolveError naming its job."""
+    from .errors import FESolveError
+    from .factor import mkl_threads
+
+    names = list(jobs)
+    if len(names) < 2 or cores() < 2:
+        return {name: jobs[name]() for name in names}
+
+    def alone(fn):
+        with mkl_threads(1):
+            return fn()
+
+    child = Forked(lambda: alone(jobs[names[0]]))
+    try:
+        here = {name: alone(jobs[name]) for name in names[1:]}
+    except BaseException:
+        child.stop()
+        raise
+    status, value = child.result()
+    if status == "raised":
+        raise value
+    if status != "ok":
+        raise FESolveError(f"{names[0]} stopped ({status}) in its process beside this one")
+    return {names[0]: value, **here}
+
+
 def cores() -> int:
     """The cores this process may run on."""
     try:
