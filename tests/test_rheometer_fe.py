@@ -244,6 +244,10 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
     (folder / "fe_torsion.png").write_bytes(b"not the chart")
     assert runner.invoke(app, args).exit_code == 0
     assert drawn == [1] and {p.name: p.read_bytes() for p in folder.glob("*.png")} == pngs
+    # the console says "none" with the reason, never a formula around a missing number
+    text = runner.invoke(app, [a for a in args if a != "--json"]).output
+    assert "none: no onset (see delta_b)" in text and "sqrt(delta - delta_b)" not in text
+    assert "plateau none: no buckling, so no plateau" in text
 
 
 @pytest.mark.slow
@@ -383,6 +387,26 @@ def test_the_headline_numbers_recover_a_known_curve():
     assert out["delta_b"] == pytest.approx(0.005)
     assert out["twist_coefficient"] == pytest.approx(0.7)
     assert out["reasons"]["delta_c_contact"]
+
+
+def test_a_path_that_stopped_before_the_linear_onset_has_no_onset():
+    """The same square-root twist, but the linear tier says the part buckles at 0.02 and the
+    path stopped at 0.01: no delta_b, no A, no plateau, each with the reason; the stiffness
+    before is still there. Past the linear onset the same curve has them."""
+    d = np.linspace(0.0, 0.01, 21)
+    s = 0.1 * np.minimum(d, 0.005) + 0.005 * np.maximum(d - 0.005, 0.0)
+    tw = 0.7 * np.sqrt(np.maximum(d - 0.005, 0.0))
+    curve = {"delta": list(d), "stress_over_Y": list(s), "twist_rad": list(tw)}
+    base = {"compression": curve, "delta_c_contact": None, "torsion": []}
+    out = R.summarise({**base, "delta_b_linear": 0.03, "delta_b_linear_even": 0.02})
+    for key in ("delta_b", "twist_coefficient", "Yeff_plateau_over_Y"):
+        assert out[key] is None and out["reasons"][key]
+    assert "before the linear FE onset (0.02)" in out["reasons"]["delta_b"]
+    assert out["Yeff_pre_over_Y"] == pytest.approx(0.1)
+    past = R.summarise({**base, "delta_b_linear": 0.0095, "delta_b_linear_even": None})
+    assert past["delta_b"] == pytest.approx(0.005) and past["twist_coefficient"] == pytest.approx(
+        0.7
+    )
 
 
 def test_the_torque_free_compression_is_seeded_with_its_own_softest_mode(small_body):

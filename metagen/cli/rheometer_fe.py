@@ -99,6 +99,23 @@ def _spring(resolved, deltas):
     }, None
 
 
+def _pre_and_plateau(get, why) -> str:
+    """ "0.0575 before buckling, 0.00202 on the plateau", each part "none: <reason>" where
+    the run has no value (``get``: the values by key, ``why``: the reasons)."""
+    pre, plateau = get("Yeff_pre_over_Y"), get("Yeff_plateau_over_Y")
+    first = (
+        f"{C.fmt(pre, '.4f')} before buckling"
+        if pre is not None
+        else f"before buckling none: {why('Yeff_pre_over_Y')}"
+    )
+    second = (
+        f"{C.fmt(plateau, '.5f')} on the plateau"
+        if plateau is not None
+        else f"plateau none: {why('Yeff_plateau_over_Y')}"
+    )
+    return f"{first}, {second}"
+
+
 def _peak_row(peak: dict | None) -> list:
     """The torque-free twist's first peak, where the onset's square-root law ends."""
     if not peak:
@@ -190,14 +207,23 @@ def run_fe(
             ),
             (
                 "Y_eff / Y",
-                f"{q('Yeff_pre_over_Y', '.4f')} before buckling, "
-                f"{q('Yeff_plateau_over_Y', '.5f')} on the plateau",
+                _pre_and_plateau(data.get, lambda k: r.get(k, "not reached")),
             ),
             (
                 "delta_b",
-                f"{q('delta_b', '.4f')} (twist fit; linear FE {data['delta_b_linear']:.4f})",
+                f"{C.fmt(data['delta_b'], '.4f')} (twist fit; linear FE "
+                f"{data['delta_b_linear']:.4f})"
+                if data.get("delta_b") is not None
+                else f"{q('delta_b', '')}; linear FE {data['delta_b_linear']:.4f}",
             ),
-            ("twist", "phi = " + q("twist_coefficient", ".3f") + " sqrt(delta - delta_b)"),
+            (
+                "twist",
+                f"phi = {C.fmt(data['twist_coefficient'], '.3f')} sqrt(delta - delta_b)"
+                if data.get("twist_coefficient") is not None
+                else "none: no onset (see delta_b)"
+                if r.get("twist_coefficient") == r.get("delta_b")
+                else q("twist_coefficient", ""),
+            ),
             *_peak_row(data.get("twist_peak")),
             (
                 "delta_c",
@@ -221,10 +247,10 @@ def run_fe(
             rows.append(
                 (
                     "clamped",
-                    f"Y_eff/Y {qc('Yeff_pre_over_Y', '.4f')} before buckling, "
-                    f"{qc('Yeff_plateau_over_Y', '.5f')} on the plateau; delta_b "
-                    f"{qc('delta_b', '.4f')} (the rings' rotation; linear FE even family "
-                    f"{data['delta_b_linear_even']:.4f})",
+                    "Y_eff/Y "
+                    + _pre_and_plateau(cs.get, lambda k: cs["reasons"].get(k, ""))
+                    + f"; delta_b {qc('delta_b', '.4f')} (the rings' rotation; linear FE even "
+                    f"family {data['delta_b_linear_even']:.4f})",
                 )
             )
         if "compression_clamped" in r:

@@ -167,10 +167,20 @@ def _contact(experiment: dict):
     )
 
 
-def _curve(d: np.ndarray, s: np.ndarray, tw: np.ndarray, dc: float | None, what: str):
+def _curve(
+    d: np.ndarray,
+    s: np.ndarray,
+    tw: np.ndarray,
+    dc: float | None,
+    what: str,
+    linear: float | None = None,
+):
     """One compression's numbers: (Y_eff before buckling, plateau slope, A, delta_b,
     reasons), each None with its reason where the curve does not have it. ``tw`` is the
-    rotation whose growth marks the onset (``what`` names it)."""
+    rotation whose growth marks the onset (``what`` names it). A path that stopped before
+    ``linear`` (the linear tier's lowest onset) has no onset: what the rotation did by then
+    is the imperfection's coupling (a one-layer part run to 0.004 fitted "delta_b 0.0017"
+    from a twist of 2 mrad, its linear onset 0.029)."""
     if len(d) == 0:
         why = "the compression was not run (--experiments)"
         return (
@@ -188,6 +198,13 @@ def _curve(d: np.ndarray, s: np.ndarray, tw: np.ndarray, dc: float | None, what:
     if fit is None:
         reasons["delta_b"] = reasons["twist_coefficient"] = (
             f"{what} did not grow before the compression stopped: no buckling in the twist mode"
+        )
+    elif linear is not None and d.max() < linear:
+        A = db = None
+        reasons["delta_b"] = reasons["twist_coefficient"] = (
+            f"the compression stopped at delta = {d.max():.4g}, before the linear FE onset "
+            f"({linear:.4g}): {what} of {np.abs(tw).max():.2g} rad by then is the "
+            "imperfection's coupling, not a buckling"
         )
     # before buckling: sigma = Y_eff delta through the origin, over the states up to half the
     # onset (one state suffices)
@@ -216,12 +233,15 @@ def summarise(data: dict) -> dict:
     one's (the rings' largest rotation marks it) under ``clamped``."""
     c = data["compression"]
     dc = data["delta_c_contact"]
+    onsets = [data.get(k) for k in ("delta_b_linear", "delta_b_linear_even")]
+    linear = min((x for x in onsets if x is not None and x > 0), default=None)
     Ypre, plateau, A, db, reasons = _curve(
         np.array(c["delta"]),
         np.array(c["stress_over_Y"]),
         np.array(c["twist_rad"]),
         c.get("delta_c_contact", dc),
         "the top's twist",
+        linear,
     )
     if dc is None:
         reasons["delta_c_contact"] = data.get("contact_reason") or "no contact before delta_max"
@@ -240,6 +260,7 @@ def summarise(data: dict) -> dict:
             rings,
             cc.get("delta_c_contact"),
             "the rings' rotation",
+            linear,
         )
         creasons.pop("twist_coefficient", None)
         clamped = {
