@@ -476,6 +476,12 @@ def _slow_job(progress, save):
     time.sleep(60.0)
 
 
+def _dying_job(progress, save):
+    import os
+
+    os._exit(3)
+
+
 def _failing_job(progress, save):
     raise ValueError("the child's own error")
 
@@ -499,6 +505,9 @@ def test_the_process_beside_shares_its_progress_and_checkpoints_and_fails_as_it_
     assert json.loads(path.read_text()) == {"free_so_far": [1], "free": {"records": [1, 2]}}
     with pytest.raises(ValueError, match="the child's own error"):
         R._Beside(_failing_job, None).result(lambda: None)
+    with pytest.raises(FEError, match="process stopped") as died:  # exit 1, no traceback
+        R._Beside(_dying_job, None).result(lambda: None)
+    assert died.value.exit_code == 1
     slow = R._Beside(_slow_job, tmp_path / "slow.json")
     t = time.monotonic()
     while slow.fraction < 0.25 and time.monotonic() - t < 30:

@@ -653,7 +653,9 @@ class _Beside:
         if status == "raised":
             raise value
         if status != "ok":
-            raise RuntimeError(f"the torque-free compression's process stopped ({status})")
+            from ..fe.errors import FESolveError
+
+            raise FESolveError(f"the torque-free compression's process stopped ({status})")
         return value
 
     def stop(self) -> None:
