@@ -56,13 +56,14 @@ def band_rows(k, kb, theta_c, r, sd, a0, h0, R, n, J, Y, toothed) -> dict:
         v = f[key]
         missing = ~np.isfinite(v)
         share = missing.mean(axis=1)
-        with np.errstate(all="ignore"):
-            ends = (
-                np.nanpercentile(np.where(missing, np.nan, v), PERCENTILES, axis=1).T
-                if v.size
-                else np.zeros((0, 2))
-            )
-        ends[share > 0.1] = np.nan
+        # only rows with a band: an all-NaN row would warn (and warnings filters are not
+        # thread-safe, so a Dask worker cannot silence it)
+        ends = np.full((len(v), 2), np.nan)
+        banded = share <= 0.1
+        if banded.any():
+            ends[banded] = np.nanpercentile(
+                np.where(missing, np.nan, v)[banded], PERCENTILES, axis=1
+            ).T
         out[key] = ends
         out[f"{key}_no_onset_share"] = share
     return out
@@ -81,24 +82,20 @@ def onset_band(p: ModelParams) -> dict:
             if p.source.get("k") == "paper"
             else "constants not from the surrogate carry no band of its",
         }
-    import warnings
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows: handled below
-        b = band_rows(
-            [p.k],
-            [p.kb],
-            [p.theta_c],
-            [p.r],
-            {k: [v] for k, v in sd.items()},
-            [p.a0],
-            [p.h0],
-            [p.mean_radius],
-            [p.n],
-            [p.J],
-            [p.youngs],
-            [p.alpha > MODEL_LIMITS["alpha"][0]],
-        )
+    b = band_rows(
+        [p.k],
+        [p.kb],
+        [p.theta_c],
+        [p.r],
+        {k: [v] for k, v in sd.items()},
+        [p.a0],
+        [p.h0],
+        [p.mean_radius],
+        [p.n],
+        [p.J],
+        [p.youngs],
+        [p.alpha > MODEL_LIMITS["alpha"][0]],
+    )
     out = {}
     notes = []
     toothless = p.alpha <= MODEL_LIMITS["alpha"][0]

@@ -266,7 +266,6 @@ def _bands(res) -> np.ndarray:
     """The 90 % band of delta_b (N, 2) from the surrogate's uncertainty
     (:func:`metagen.model.band.band_rows`), NaN where the model has none; the paper's own
     design (the paper's constants) has no band."""
-    import warnings
 
     from ..model.band import band_rows
     from ..model.params import MM
@@ -278,22 +277,20 @@ def _bands(res) -> np.ndarray:
     a0 = res.pitch_z[ok] * MM
     ro, ri = res.r_outer[ok] * MM, res.r_inner[ok] * MM
     sd = {k: getattr(res, f"sd_{k}")[ok] for k in ("k", "kb", "theta_c", "r")}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        b = band_rows(
-            res.k[ok],
-            res.kb[ok],
-            res.theta_c[ok],
-            res.r_mm[ok] * MM,
-            sd,
-            a0,
-            res.layers[ok] * a0,
-            0.5 * (ro + ri),
-            res.pores[ok],
-            0.5 * math.pi * (ro**4 - ri**4),
-            np.full(len(ok), PAPER_Y),
-            res.toothed[ok],
-        )["delta_b"]
+    b = band_rows(
+        res.k[ok],
+        res.kb[ok],
+        res.theta_c[ok],
+        res.r_mm[ok] * MM,
+        sd,
+        a0,
+        res.layers[ok] * a0,
+        0.5 * (ro + ri),
+        res.pores[ok],
+        0.5 * math.pi * (ro**4 - ri**4),
+        np.full(len(ok), PAPER_Y),
+        res.toothed[ok],
+    )["delta_b"]
     paper = np.all(np.stack([sd[k] == 0.0 for k in sd]), axis=0)
     b[paper] = np.nan
     out[ok] = b
