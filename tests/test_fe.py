@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 pytest.importorskip("gmsh")
 pytest.importorskip("skfem")
@@ -375,6 +376,46 @@ def test_the_mesh_time_limit_grows_with_the_work():
     assert mesh_time_limit(Design(), coarse) == MESH_TIME_LIMIT_S
     assert mesh_time_limit(Design(layers=8), MeshSize()) == 2 * MESH_TIME_LIMIT_S
     assert mesh_time_limit(Design(), MeshSize().scaled(0.5)) > 7 * MESH_TIME_LIMIT_S
+
+
+def test_later_constraint_sets_take_the_first_ones_node_order():
+    """The first factor on a mesh is METIS's; a later one on a subset of the same nodes' dofs
+    takes its node order (no METIS): the same solution to round-off, about the same fill,
+    each node's dofs together in the order."""
+    pytest.importorskip("pypardiso")
+    from metagen.fe.factor import Factor, NodeOrder
+
+    m = 13  # 13^3 nodes, three dofs each: above PARDISO_FROM
+    lap = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], (m, m))
+    eye = sp.eye(m)
+    L3 = (
+        sp.kron(sp.kron(lap, eye), eye)
+        + sp.kron(sp.kron(eye, lap), eye)
+        + sp.kron(sp.kron(eye, eye), lap)
+        + 0.01 * sp.eye(m**3)
+    )
+    K = sp.kron(L3, np.array([[2.0, 1.0, 0.0], [1.0, 2.0, 1.0], [0.0, 1.0, 2.0]])).tocsr()
+    dofs = np.arange(K.shape[0])
+    first = dofs[dofs % 7 != 3]  # two constraint sets: different dofs held
+    later = dofs[dofs % 5 != 1]
+    known = NodeOrder()
+    assert known.order(first // 3) is None  # nothing learned yet
+    Factor(K[first][:, first].tocsr(), spd=True, nodes=(known, first // 3))
+    order = known.order(later // 3)
+    assert sorted(order) == list(range(len(later)))
+    pos = (later // 3)[order]
+    assert len(np.unique(pos)) == len(np.flatnonzero(np.diff(pos) != 0)) + 1  # nodes together
+    Kl = K[later][:, later].tocsr()
+    b = np.random.default_rng(1).standard_normal(len(later))
+    given = Factor(Kl, spd=True, nodes=(known, later // 3))
+    own = Factor(Kl, spd=True)
+    assert given._an.iparm[4] == 1 and own._an.iparm[4] == 0
+    x, y = given.solve(b), own.solve(b)
+    assert np.linalg.norm(Kl @ x - b) < 1e-10 * np.linalg.norm(b)
+    assert np.allclose(x, y, rtol=0, atol=1e-9 * np.abs(y).max())
+    assert given._an.iparm[17] < 1.25 * own._an.iparm[17]  # the factor's entries
+    # a node the order never saw: METIS again
+    assert NodeOrder().order(later // 3) is None and known.order(np.array([m**3 + 5])) is None
 
 
 @pytest.mark.parametrize("h, kind", [(1.0, "SuperLU"), (0.5, "PARDISO")])

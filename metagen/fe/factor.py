@@ -33,13 +33,21 @@ class Analysis:
 
     SLOTS = 8
 
-    def __init__(self, A: sp.csr_matrix, mtype: int = INDEFINITE):
+    def __init__(
+        self,
+        A: sp.csr_matrix,
+        mtype: int = INDEFINITE,
+        order: np.ndarray | None = None,
+        keep_order: bool = False,
+    ):
         self._lib = _pardiso_library()
         self.n, self.mtype = A.shape[0], mtype
         self.indptr, self.indices = A.indptr.copy(), A.indices.copy()
         self._ia = (A.indptr + 1).astype(np.int32)
         self._ja = (A.indices + 1).astype(np.int32)
         self._pt = np.zeros(64, dtype=np.int64)
+        self._perm = np.zeros(1, np.int32)
+        self.order = None  # the elimination order (row at each position), where asked for
         # iparm[0] = 0: the analysis fills every entry with MKL's default for the matrix
         # type (METIS ordering; for an indefinite matrix Bunch-Kaufman pivots within
         # supernodes, perturbed at 1e-8 where too small); iparm[22] returns the number of
@@ -48,8 +56,25 @@ class Analysis:
         # every solve made each solve three (MKL reports them in iparm[6]): the default
         # mesh's K_ff 90 -> 28 ms a solve, the residual 2.3e-13 either way
         self.iparm = np.zeros(64, dtype=np.int32)
+        if order is not None or keep_order:
+            # the same defaults, set explicitly (iparm[0] = 1), so that iparm[4] counts: 1
+            # takes the caller's elimination order instead of METIS's, 2 returns METIS's
+            _mkl_runtime().pardisoinit(
+                self._pt.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)),
+                ctypes.byref(ctypes.c_int32(mtype)),
+                self.iparm.ctypes.data_as(ctypes.POINTER(ctypes.c_int32)),
+            )
+            self.iparm[0] = 1
+            if order is not None:
+                self._perm = (np.asarray(order) + 1).astype(np.int32)
+                self.iparm[4] = 1
+            else:
+                self._perm = np.zeros(self.n, np.int32)
+                self.iparm[4] = 2
         self._free = list(range(self.SLOTS, 0, -1))
         self._call(11, 1, A.data, np.zeros((self.n, 1)))
+        if keep_order and order is None:
+            self.order = self._perm - 1
         self.iparm[7] = 0
 
     def matches(self, A: sp.csr_matrix, mtype: int = INDEFINITE) -> bool:
@@ -93,7 +118,7 @@ class Analysis:
             data.ctypes.data_as(f64),
             self._ia.ctypes.data_as(i32),
             self._ja.ctypes.data_as(i32),
-            np.zeros(1, np.int32).ctypes.data_as(i32),
+            self._perm.ctypes.data_as(i32),
             byref(b.shape[1]),
             self.iparm.ctypes.data_as(i32),
             byref(0),
@@ -128,6 +153,34 @@ class Patterns:
         return self._last
 
 
+class NodeOrder:
+    """A fill-reducing elimination order of one mesh's nodes, learned from PARDISO's METIS
+    ordering of the first matrix factored and given to every later one on that mesh (the
+    same stiffness under other constraints: a subset of the same nodes' dofs). METIS was
+    most of a linear analysis's factorisation: on the default mesh's three constraint sets
+    0.43-0.66 s of ordering and analysis against 0.25-0.48 s of factoring; with the learned
+    order the analysis takes 0.16-0.17 s and the factor holds 0.9-1.6 % more entries."""
+
+    def __init__(self):
+        self._rank: np.ndarray | None = None  # each node's first position, inf where unseen
+
+    def order(self, nodes: np.ndarray) -> np.ndarray | None:
+        """The elimination order of rows whose nodes are ``nodes`` (row at each position),
+        None until learned or where a node was not in the matrix it was learned from."""
+        if self._rank is None or len(nodes) == 0 or nodes.max() >= len(self._rank):
+            return None
+        rank = self._rank[nodes]
+        if not np.all(np.isfinite(rank)):
+            return None
+        # by node, a node's rows in their own order: a node's dofs stay together
+        return np.lexsort((np.arange(len(nodes)), rank))
+
+    def learn(self, nodes: np.ndarray, order: np.ndarray) -> None:
+        rank = np.full(int(nodes.max()) + 1, np.inf)
+        np.minimum.at(rank, nodes[order], np.arange(len(order), dtype=float))
+        self._rank = rank
+
+
 class Factor:
     """A symmetric factorisation with its inertia: MKL PARDISO (symmetric indefinite, or
     Cholesky where ``spd`` says the matrix is positive definite; METIS ordering) for large
@@ -137,7 +190,14 @@ class Factor:
     of the same pattern. A matrix that cannot be factored (singular; not positive definite
     under ``spd``) raises :class:`FESolveError`."""
 
-    def __init__(self, K: sp.spmatrix, patterns: Patterns | None = None, *, spd: bool = False):
+    def __init__(
+        self,
+        K: sp.spmatrix,
+        patterns: Patterns | None = None,
+        *,
+        spd: bool = False,
+        nodes: tuple[NodeOrder, np.ndarray] | None = None,
+    ):
         self.n = K.shape[0]
         self.negative = None
         self.mtype = SPD if spd else INDEFINITE
@@ -148,9 +208,9 @@ class Factor:
         except ImportError:
             self._superlu(K)
         else:
-            self._pardiso(K, patterns or Patterns())
+            self._pardiso(K, patterns or Patterns(), nodes)
 
-    def _pardiso(self, K, patterns: Patterns):
+    def _pardiso(self, K, patterns: Patterns, nodes=None):
         self.kind = "PARDISO"
         # scaling with weighted matching, which this once asked for without effect, factored
         # a 45k tangent 1.5x slower here for the same residual (2.9e-12 against 3.4e-12); the
@@ -158,7 +218,14 @@ class Factor:
         # accuracy
         A = sp.triu(K, format="csr")
         A.sort_indices()
-        an = patterns.analysis(A, self.mtype)
+        if nodes is not None:  # ``nodes``: (the mesh's order, each row's node)
+            known, rows = nodes
+            order = known.order(rows)
+            an = Analysis(A, self.mtype, order=order, keep_order=order is None)
+            if order is None:
+                known.learn(rows, an.order)
+        else:
+            an = patterns.analysis(A, self.mtype)
         slot = an.acquire()
         if slot is None:  # every slot holds a live factor: this one analyses on its own
             an = Analysis(A, self.mtype)

@@ -25,7 +25,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from .errors import FESolveError
-from .factor import Factor
+from .factor import Factor, NodeOrder
 from .geometry import FEMesh
 
 MIRROR, ANTI = "mirror", "anti"
@@ -97,6 +97,8 @@ class Frames:
         cols = np.tile(np.arange(3 * n).reshape(n, 3), (1, 3)).ravel()
         self.T = sp.csr_matrix((Q.reshape(n, 9).ravel(), (rows, cols)), shape=(3 * n, 3 * n))
         self.K = self.rotate(K)
+        # METIS orders the first constraint set's factor; the others take its node order
+        self.node_order = NodeOrder()
 
     def rotate(self, A: sp.spmatrix) -> sp.csr_matrix:
         """T^T A T as CSR. A node-block BSR (:meth:`Assembler.stiffness` with ``bsr``) has
@@ -172,7 +174,9 @@ class Constrained:
         K_ff being SPD, or SuperLU without pivoting for small systems)."""
         if self._lu is None:
             try:
-                self._lu = Factor(self.K_ff, spd=True)
+                self._lu = Factor(
+                    self.K_ff, spd=True, nodes=(self.frames.node_order, self.free // 3)
+                )
             except FESolveError as exc:  # singular, or not positive definite
                 raise FESolveError(
                     f"the stiffness matrix is singular ({exc}): the domain is not held against "
