@@ -146,6 +146,24 @@ def test_the_screens_compliance_is_the_plain_integral():
         np.full(n, 7.5),
         np.full(n, 10.025),
     )
+    # and designs with a grid each (the pitch and the pore count free, as a search has them)
+    m = 8
+    cols = tuple(
+        np.concatenate([col, more])
+        for col, more in zip(
+            cols,
+            (
+                rng.uniform(-0.3, 0.0, m),
+                rng.uniform(0.0, 0.4, m),
+                rng.uniform(3.0, 3.6, m),
+                rng.integers(6, 10, m).astype(float),
+                np.full(m, 12.5),
+                np.full(m, 7.5),
+                rng.uniform(9.0, 13.0, m),
+            ),
+            strict=True,
+        )
+    )
     got = compliance_rows(*cols)
     want = [_compliance_one(*row) for row in zip(*cols, strict=True)]
     assert np.allclose(got, want, rtol=1e-12, atol=0.0)

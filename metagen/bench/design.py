@@ -73,12 +73,14 @@ def run_design(quick: bool = False, progress=None) -> dict:
     screen_designs(designs)
     per_design = (time.perf_counter() - t0) / n
     evaluate(**{k: v[:4] for k, v in kw.items()})  # warm (the paper's geometry, once)
-    sec, res = median_time(lambda: evaluate(**kw), 3)
+    sec, res = median_time(lambda: _fresh(evaluate, kw), 3)
     big = {k: np.tile(v, 8) for k, v in kw.items()}
-    sec_big, _ = median_time(lambda: evaluate(**big), 3)
+    sec_big, _ = median_time(lambda: _fresh(evaluate, big), 3)
     contact = _contact_construction(designs[: 20 if quick else 60])
+    free = _every_variable_free(200 if quick else 600)
     return {
         "contact": contact,
+        "every_variable_free": free,
         "commands": rows,
         "goal_seconds": 5.0,
         "screen": {
@@ -89,6 +91,50 @@ def run_design(quick: bool = False, progress=None) -> dict:
             "vectorised_ms_at_8x": 1e3 * sec_big / (8 * n),
             "speedup": per_design / (sec / n),
         },
+    }
+
+
+def _fresh(fn, kw: dict):
+    """``fn(**kw)`` with the screen's row memos emptied first: each repeat computes every
+    candidate (a search meets a row again only across searches)."""
+    from ..part.features import COMPLIANCE, CONTACT
+
+    COMPLIANCE.clear()
+    CONTACT.clear()
+    return fn(**kw)
+
+
+def _every_variable_free(n: int) -> dict:
+    """The screen per candidate over the whole default search box (a, b, c, pitch_z, pores,
+    layers all drawn): with the pitch free every candidate has a grid of its own for its
+    beams' compliance (:func:`metagen.part.features.compliance_rows`), against the
+    per-design path (Design + screen_designs) on the same candidates."""
+    import numpy as np
+
+    from ..errors import ParameterError
+    from ..model.predict import screen_designs
+    from ..search.screen import evaluate
+
+    rng = np.random.default_rng(2)
+    box = dict(a=(-0.35, 0.0), b=(0.0, 0.42), c=(3.5, 5.4), pitch_z=(8.0, 13.0))
+    kw = {k: rng.uniform(*v, n) for k, v in box.items()}
+    kw["pores"] = rng.integers(6, 13, n)
+    kw["layers"] = rng.integers(2, 11, n)
+    sec, res = median_time(lambda: _fresh(evaluate, kw), 3)
+    t0 = time.perf_counter()
+    designs = []
+    for i in range(n):
+        try:
+            designs.append(Design(**{k: v[i].item() for k, v in kw.items()}))
+        except ParameterError:
+            pass
+    screen_designs(designs)
+    per_design = (time.perf_counter() - t0) / n
+    return {
+        "candidates": n,
+        "valid": int(res.valid.sum()),
+        "vectorised_ms": 1e3 * sec / n,
+        "per_design_ms": 1e3 * per_design,
     }
 
 
@@ -140,6 +186,14 @@ def format_design(res: dict) -> str:
         f"screen_designs), vectorised {s['vectorised_ms']:.3f} ms ({s['speedup']:.0f}x; "
         f"{s['vectorised_ms_at_8x']:.3f} ms at {8 * s['candidates']} candidates)"
     )
+    f = res.get("every_variable_free")
+    if f:
+        lines.append(
+            f"  screen per candidate, all six variables free over the default box (a grid a "
+            f"candidate): vectorised {f['vectorised_ms']:.3f} ms, per design "
+            f"{f['per_design_ms']:.2f} ms ({f['per_design_ms'] / f['vectorised_ms']:.0f}x; "
+            f"{f['valid']} of {f['candidates']} valid)"
+        )
     c = res.get("contact")
     if c:
         lines.append(

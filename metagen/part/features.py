@@ -39,39 +39,58 @@ def compliance_rows(a, b, c, pores, r_outer, r_inner, pitch_z) -> np.ndarray:
     out = np.empty(len(a))
     key = np.stack([pores, r_outer, r_inner, pitch_z], axis=1)
     groups, inverse = np.unique(key, axis=0, return_inverse=True)
+    # each group's members, by one sort (a search with the pitch free has a group a design)
+    by_group = np.argsort(inverse.ravel(), kind="stable")
+    starts = np.searchsorted(inverse.ravel()[by_group], np.arange(len(groups) + 1))
     for gi, (n, R, ri, p) in enumerate(groups):
-        members = np.flatnonzero(inverse.ravel() == gi)
+        members = by_group[starts[gi] : starts[gi + 1]]
         n = int(n)
-        psi = np.linspace(-math.pi / n, math.pi / n, 121)[:, None]
-        zeta = np.linspace(-0.5 * p / ri, 0.5 * p / ri, 161)[None, :]
-        x = R * np.tan(psi)
-        y = zeta * np.hypot(R, x)
-        # (zeta, psi): the angle psi, summed over below, on the contiguous axis
-        radius, u = np.hypot(x, y).T, np.arctan2(y, x).T
-        # s(u) = c (1 + a (cos 4u - 1) + b (cos 8u - 1)): one matrix product gives every
-        # member's contour radius at every grid point
-        basis = np.stack([np.ones_like(u), np.cos(4.0 * u) - 1.0, np.cos(8.0 * u) - 1.0])
-        basis = basis.reshape(3, -1)
+        psi = np.linspace(-math.pi / n, math.pi / n, 121)
+        zeta = np.linspace(-0.5 * p / ri, 0.5 * p / ri, 161)
+        # The contour and the radius are even in psi and in zeta, and both grids are odd in
+        # length with 0 in the middle, so only the quarter psi >= 0, zeta >= 0 is sampled
+        # and compared: a quarter of the work for the same counts. (zeta, psi): the angle
+        # psi, summed over below, on the contiguous axis
+        mz, mp = len(zeta) // 2, len(psi) // 2
+        x = R * np.tan(psi[mp:])[None, :]
+        y = zeta[mz:, None] * np.hypot(R, x)
+        radius = np.hypot(x, y)
+        # s(u) = c (1 + a (cos 4u - 1) + b (cos 8u - 1)) with cos 4u and cos 8u from
+        # cos^2 u = x^2 / radius^2 (Chebyshev's polynomials: no arctan2, no cosine), and one
+        # matrix product gives every member's contour radius at every grid point
+        r2 = radius * radius
+        cos2 = np.divide(x * x, r2, out=np.ones_like(r2), where=r2 > 0)  # u = 0 at the origin
+        c4 = 8.0 * cos2 * (cos2 - 1.0)  # cos 4u - 1
+        c8 = 2.0 * c4 * (c4 + 2.0)  # cos 8u - 1 = 2 (cos 4u - 1)(cos 4u + 1)
+        basis = np.stack([np.ones_like(c4), c4, c8]).reshape(3, -1)
         rho = np.linspace(ri, R, 17)[:, None]
         z = np.linspace(-0.5 * p, 0.5 * p, 161)[None, :]
         # the sector's angle at (rho, z) is the tabulated one at zeta = z / rho, linearly
         # interpolated, and the area at z its trapezoidal integral over rho: both linear in
         # the tabulated angles and the same for every member of the group, so one matrix
         # (zeta, z) takes a member's angles to its areas
-        t = (z / rho - zeta[0, 0]) / (zeta[0, 1] - zeta[0, 0])
-        i0 = np.clip(np.floor(t).astype(np.intp), 0, zeta.shape[1] - 2)
+        t = (z / rho - zeta[0]) / (zeta[1] - zeta[0])
+        i0 = np.clip(np.floor(t).astype(np.intp), 0, len(zeta) - 2)
         w = t - i0
         dr = np.diff(rho[:, 0])
         trap = np.concatenate([dr, [0.0]]) / 2.0 + np.concatenate([[0.0], dr]) / 2.0
-        to_area = np.zeros((zeta.shape[1], z.shape[1]))
         zi = np.broadcast_to(np.arange(z.shape[1]), i0.shape)
-        np.add.at(to_area, (i0, zi), (trap * rho[:, 0])[:, None] * (1.0 - w))
-        np.add.at(to_area, (i0 + 1, zi), (trap * rho[:, 0])[:, None] * w)
+        weight = (trap * rho[:, 0])[:, None]
+        cells = np.concatenate(
+            [(i0 * z.shape[1] + zi).ravel(), ((i0 + 1) * z.shape[1] + zi).ravel()]
+        )
+        to_area = np.bincount(
+            cells,
+            np.concatenate([(weight * (1.0 - w)).ravel(), (weight * w).ravel()]),
+            minlength=len(zeta) * z.shape[1],
+        ).reshape(len(zeta), z.shape[1])
         for lo in range(0, len(members), CHUNK):
             m = members[lo : lo + CHUNK]
             coef = np.stack([c[m], c[m] * a[m], c[m] * b[m]], axis=1)
             solid = radius >= (coef @ basis).reshape(len(m), *radius.shape)
-            material = np.count_nonzero(solid, axis=2) * (2.0 * math.pi / n / radius.shape[1])
+            count = 2 * np.count_nonzero(solid[:, :, 1:], axis=2) + solid[:, :, 0]
+            count = np.concatenate([count[:, :0:-1], count], axis=1)  # zeta < 0 mirrored
+            material = count * (2.0 * math.pi / n / len(psi))
             area = material @ to_area
             out[m] = np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0], axis=1)
     return out
@@ -126,6 +145,10 @@ class RowMemo:
         out = {n: np.array([r[j] for r in rows]) for j, n in enumerate(self.names)}
         self._remember(store, new)
         return out if self.names != [""] else out[""]
+
+    def clear(self) -> None:
+        """Forget every row (a benchmark's repeat measures the computation, not the memo)."""
+        self.store = {}
 
     def _rows(self, got):
         named = got if isinstance(got, dict) else {"": got}
