@@ -369,13 +369,21 @@ class _Walls:
         # interpolation a row (a global sort was 4x slower)
         self.wall = np.empty((len(X), _WALL_GRID))
         self.amin, self.amax = np.empty(len(X)), np.empty(len(X))
+        # every row's facing points at once (directions and radii elementwise), then a sort
+        # and an interpolation a row on its slice
+        xf, zf = X[fixed], Z[fixed]
+        af_all, rf_all = _direction(xf, zf), np.sqrt(xf * xf + zf * zf)
+        ends = np.concatenate([[0], np.cumsum(fixed.sum(axis=1))])
+        ramp = np.arange(_WALL_GRID, dtype=float)
         for i in range(len(X)):
-            xf, zf = X[i, fixed[i]], Z[i, fixed[i]]
-            af = _direction(xf, zf)
+            af, rf = af_all[ends[i] : ends[i + 1]], rf_all[ends[i] : ends[i + 1]]
             o = np.argsort(af)
-            self.amin[i], self.amax[i] = af[o[0]], af[o[-1]]
-            grid = np.linspace(self.amin[i], self.amax[i], _WALL_GRID)
-            self.wall[i] = np.interp(grid, af[o], np.sqrt(xf * xf + zf * zf)[o])
+            lo, hi = af[o[0]], af[o[-1]]
+            self.amin[i], self.amax[i] = lo, hi
+            # np.linspace(lo, hi, _WALL_GRID) by its own arithmetic, without its overhead
+            grid = ramp * ((hi - lo) / (_WALL_GRID - 1)) + lo
+            grid[-1] = hi
+            self.wall[i] = np.interp(grid, af[o], rf[o])
         self.wall2 = self.wall * self.wall
         # the moving wall (up to the hinge) on every stride-th point, and on every point
         # next to its end by the hinge (the walls left out there), where it mostly first
@@ -405,8 +413,10 @@ class _Walls:
         amin, amax = self.amin[:, None], self.amax[:, None]
         over = self.moving & (am >= amin) & (am <= amax)
         g = (am - amin) / (amax - amin) * (_WALL_GRID - 1)
-        # truncation is the floor where g >= 0; below, the point is not over the wall
-        g0 = np.clip(np.nan_to_num(g).astype(np.intp), 0, _WALL_GRID - 2)
+        # truncation is the floor where g >= 0; below, the point is not over the wall.
+        # Clipped before the cast (the same indices: g < 0 and g > the last cell clip to the
+        # ends either way), fmax / fmin taking NaN to 0 as nan_to_num did, without its copy
+        g0 = np.fmin(np.fmax(g, 0.0), _WALL_GRID - 2).astype(np.intp)
         f = g - g0
         g0 += (np.arange(len(g0)) * _WALL_GRID)[:, None]  # into the flattened table
         return mx, mz, over, g0, f
