@@ -31,69 +31,106 @@ from .contour import curvature, hinge_gaps, lobe_tip, s_of_u
 CHUNK = 32  # designs per block of the compliance grid (121 x 161 points each; 96 spilled the cache)
 
 
+GROUPS = 48  # one-design grids computed together (81 x 61 points each)
+
+
 def compliance_rows(a, b, c, pores, r_outer, r_inner, pitch_z) -> np.ndarray:
     """The beams' axial compliance (see the module docstring) of N designs. The sampling
     grid depends on the pore count, the radii and the pitch only, so candidates sharing those
     share its angles and cosines, and each costs a few multiply-adds a grid point (the
-    operations of :func:`metagen.part.contour.s_of_u`)."""
+    operations of :func:`metagen.part.contour.s_of_u`); designs with a grid of their own (a
+    search with the pitch free) have theirs made GROUPS at a time."""
+    a, b, c = (np.asarray(v, dtype=float) for v in (a, b, c))
     out = np.empty(len(a))
-    key = np.stack([pores, r_outer, r_inner, pitch_z], axis=1)
+    key = np.stack([pores, r_outer, r_inner, pitch_z], axis=1).astype(float)
     groups, inverse = np.unique(key, axis=0, return_inverse=True)
-    # each group's members, by one sort (a search with the pitch free has a group a design)
+    # each group's members, by one sort
     by_group = np.argsort(inverse.ravel(), kind="stable")
     starts = np.searchsorted(inverse.ravel()[by_group], np.arange(len(groups) + 1))
-    for gi, (n, R, ri, p) in enumerate(groups):
+    sizes = np.diff(starts)
+    for gi in np.flatnonzero(sizes > 1):
         members = by_group[starts[gi] : starts[gi + 1]]
-        n = int(n)
-        psi = np.linspace(-math.pi / n, math.pi / n, 121)
-        zeta = np.linspace(-0.5 * p / ri, 0.5 * p / ri, 161)
+        g = _Grids(*groups[gi : gi + 1].T)
+        for lo in range(0, len(members), CHUNK):
+            m = members[lo : lo + CHUNK]
+            coef = np.stack([c[m], c[m] * a[m], c[m] * b[m]], axis=1)
+            S = (coef @ g.basis[0]).reshape(len(m), *g.radius.shape[1:])
+            out[m] = g.compliance(g.radius[0] >= S, 0)
+    alone = np.flatnonzero(sizes == 1)
+    for lo in range(0, len(alone), GROUPS):
+        gi = alone[lo : lo + GROUPS]
+        m = by_group[starts[gi]]
+        g = _Grids(*groups[gi].T)
+        coef = np.stack([c[m], c[m] * a[m], c[m] * b[m]], axis=1)[:, None, :]
+        S = (coef @ g.basis).reshape(g.radius.shape)
+        out[m] = g.compliance(g.radius >= S, slice(None))
+    return out
+
+
+class _Grids:
+    """The sampling grids of G designs' beams (arrays of G pore counts, radii, pitches) for
+    :func:`compliance_rows`: the quarter grid's radius and contour basis, and the matrix
+    taking a sector's material angles on the zeta grid to its areas on the z grid."""
+
+    def __init__(self, n, R, ri, p):
+        n, R, ri, p = (np.asarray(v, dtype=float)[:, None] for v in (n, R, ri, p))
+        self.n = n
+        psi = np.linspace(-math.pi / n, math.pi / n, 121, axis=1)[..., 0]
+        zeta = np.linspace(-0.5 * p / ri, 0.5 * p / ri, 161, axis=1)[..., 0]
+        self.n_psi = psi.shape[1]
         # The contour and the radius are even in psi and in zeta, and both grids are odd in
         # length with 0 in the middle, so only the quarter psi >= 0, zeta >= 0 is sampled
         # and compared: a quarter of the work for the same counts. (zeta, psi): the angle
         # psi, summed over below, on the contiguous axis
-        mz, mp = len(zeta) // 2, len(psi) // 2
-        x = R * np.tan(psi[mp:])[None, :]
-        y = zeta[mz:, None] * np.hypot(R, x)
-        radius = np.hypot(x, y)
+        mz, mp = zeta.shape[1] // 2, psi.shape[1] // 2
+        x = (R * np.tan(psi[:, mp:]))[:, None, :]
+        y = zeta[:, mz:, None] * np.hypot(R[:, :, None], x)
+        self.radius = np.hypot(x, y)
         # s(u) = c (1 + a (cos 4u - 1) + b (cos 8u - 1)) with cos 4u and cos 8u from
         # cos^2 u = x^2 / radius^2 (Chebyshev's polynomials: no arctan2, no cosine), and one
         # matrix product gives every member's contour radius at every grid point
-        r2 = radius * radius
+        r2 = self.radius * self.radius
         cos2 = np.divide(x * x, r2, out=np.ones_like(r2), where=r2 > 0)  # u = 0 at the origin
         c4 = 8.0 * cos2 * (cos2 - 1.0)  # cos 4u - 1
         c8 = 2.0 * c4 * (c4 + 2.0)  # cos 8u - 1 = 2 (cos 4u - 1)(cos 4u + 1)
-        basis = np.stack([np.ones_like(c4), c4, c8]).reshape(3, -1)
-        rho = np.linspace(ri, R, 17)[:, None]
-        z = np.linspace(-0.5 * p, 0.5 * p, 161)[None, :]
+        G = len(n)
+        self.basis = np.stack([np.ones_like(c4), c4, c8], axis=1).reshape(G, 3, -1)
+        rho = np.linspace(ri, R, 17, axis=1)  # (G, 17, 1)
+        self.z = np.linspace(-0.5 * p, 0.5 * p, 161, axis=1)[..., 0]  # (G, 161)
+        nz = self.z.shape[1]
         # the sector's angle at (rho, z) is the tabulated one at zeta = z / rho, linearly
         # interpolated, and the area at z its trapezoidal integral over rho: both linear in
-        # the tabulated angles and the same for every member of the group, so one matrix
+        # the tabulated angles and the same for every member of a grid, so one matrix
         # (zeta, z) takes a member's angles to its areas
-        t = (z / rho - zeta[0]) / (zeta[1] - zeta[0])
-        i0 = np.clip(np.floor(t).astype(np.intp), 0, len(zeta) - 2)
-        w = t - i0
-        dr = np.diff(rho[:, 0])
-        trap = np.concatenate([dr, [0.0]]) / 2.0 + np.concatenate([[0.0], dr]) / 2.0
-        zi = np.broadcast_to(np.arange(z.shape[1]), i0.shape)
-        weight = (trap * rho[:, 0])[:, None]
-        cells = np.concatenate(
-            [(i0 * z.shape[1] + zi).ravel(), ((i0 + 1) * z.shape[1] + zi).ravel()]
+        t = (self.z[:, None, :] / rho - zeta[:, :1, None]) / (
+            zeta[:, 1:2, None] - zeta[:, :1, None]
         )
-        to_area = np.bincount(
-            cells,
-            np.concatenate([(weight * (1.0 - w)).ravel(), (weight * w).ravel()]),
-            minlength=len(zeta) * z.shape[1],
-        ).reshape(len(zeta), z.shape[1])
-        for lo in range(0, len(members), CHUNK):
-            m = members[lo : lo + CHUNK]
-            coef = np.stack([c[m], c[m] * a[m], c[m] * b[m]], axis=1)
-            solid = radius >= (coef @ basis).reshape(len(m), *radius.shape)
-            count = 2 * np.count_nonzero(solid[:, :, 1:], axis=2) + solid[:, :, 0]
-            count = np.concatenate([count[:, :0:-1], count], axis=1)  # zeta < 0 mirrored
-            material = count * (2.0 * math.pi / n / len(psi))
-            area = material @ to_area
-            out[m] = np.trapezoid(1.0 / np.maximum(area, 1e-9), z[0], axis=1)
-    return out
+        i0 = np.clip(np.floor(t).astype(np.intp), 0, zeta.shape[1] - 2)
+        w = t - i0
+        dr = np.diff(rho[:, :, 0], axis=1)
+        zero = np.zeros((G, 1))
+        trap = np.concatenate([dr, zero], axis=1) / 2.0 + np.concatenate([zero, dr], axis=1) / 2.0
+        weight = (trap * rho[:, :, 0])[:, :, None]
+        zi = np.arange(nz)
+        base = (np.arange(G) * zeta.shape[1] * nz)[:, None, None]
+        # a bincount of each grid's two sets of terms, in np.add.at's order
+        cells = np.concatenate([base + i0 * nz + zi, base + (i0 + 1) * nz + zi], axis=1)
+        terms = np.concatenate([weight * (1.0 - w), weight * w], axis=1)
+        self.to_area = np.bincount(
+            cells.ravel(), terms.ravel(), minlength=G * zeta.shape[1] * nz
+        ).reshape(G, zeta.shape[1], nz)
+
+    def compliance(self, solid, grids) -> np.ndarray:
+        """The compliance of designs whose quarter grids' material is ``solid`` (D, 81, 61),
+        on the grid ``grids`` (an index: one for all D) or the grids (a slice: one each)."""
+        count = 2 * np.count_nonzero(solid[:, :, 1:], axis=2) + solid[:, :, 0]
+        count = np.concatenate([count[:, :0:-1], count], axis=1)  # zeta < 0 mirrored
+        material = count * (2.0 * math.pi / self.n[grids] / self.n_psi)
+        if isinstance(grids, int):  # one grid: a matrix product (the same bits as one each)
+            area = material @ self.to_area[grids]
+        else:
+            area = (material[:, None, :] @ self.to_area[grids])[:, 0, :]
+        return np.trapezoid(1.0 / np.maximum(area, 1e-9), self.z[grids], axis=-1)
 
 
 def notch_measure(t, u, a, b, c, r_outer, r_inner):
