@@ -28,7 +28,9 @@ import numpy as np
 
 from .contour import curvature, hinge_gaps, lobe_tip, s_of_u
 
-CHUNK = 32  # designs per block of the compliance grid (121 x 161 points each; 96 spilled the cache)
+# designs per block of a shared compliance grid (chosen when the grid was 121 x 161 points and
+# 96 spilled the cache; the quarter grid is 81 x 61)
+CHUNK = 32
 
 
 GROUPS = 48  # one-design grids computed together (81 x 61 points each)
