@@ -6,6 +6,7 @@ rooms before it in that order, never one beside it (geometry and model never mee
 and the FE tier never meet); only the CLI imports typer, only io writes files."""
 
 import ast
+import json
 from pathlib import Path
 
 import pytest
@@ -154,3 +155,22 @@ def test_no_print_in_the_library():
             if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id == "print"
         ]
         assert not calls, path
+
+
+def test_a_mapped_prediction_loads_no_scipy_stats():
+    """scipy.stats costs 1.3 s to import here, half of `metagen predict` for a mapped design
+    (the band's fixed draws are package data): the command's process never loads it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from metagen.cli import main\n"
+        "sys.argv = ['metagen', 'predict', '--a', '-0.2', '--b', '0.3', '--json']\n"
+        "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+        "print('STATS', 'scipy.stats' in sys.modules, file=sys.stderr)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout)["uncertainty"]["delta_b"]  # it did draw a band
+    assert "STATS False" in out.stderr

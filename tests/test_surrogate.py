@@ -225,3 +225,19 @@ def test_every_band_carries_the_coarse_datas_own_error(shipped):
     sd = shipped.processes["kb"].predict(surrogate_inputs(d)[None, :])[1][0]
     got_sd = params_from_design(d).source["uncertainty_sd"]["kb"]
     assert got_sd == pytest.approx(math.hypot(sd, mesh["kb"]), rel=1e-9)
+
+
+def test_the_shipped_band_draws_are_the_recipes_and_a_normal_set():
+    """The bands' fixed draws are read from the package (no scipy.stats import on the
+    predict path): the recipe itself on the scipy that made them, and on any scipy a
+    balanced standard normal set of the stated size."""
+    import scipy
+
+    from metagen.model import band
+
+    rec = json.loads((Path(band.__file__).parent / band.DRAWS_FILE).read_text())
+    z = band._draws()
+    assert z.shape == (band.BAND_DRAWS, 4) and np.all(np.isfinite(z))
+    same = np.array_equal(z, band.compute_draws())
+    assert same or rec["scipy"] != scipy.__version__  # the same scipy must give them again
+    assert np.abs(z.mean(axis=0)).max() < 0.05 and np.abs(z.std(axis=0) - 1.0).max() < 0.1

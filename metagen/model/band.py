@@ -22,12 +22,38 @@ BAND_DRAWS = 128
 PERCENTILES = (5.0, 95.0)
 
 
-def _draws() -> np.ndarray:
-    """(BAND_DRAWS, 4) standard normal draws: a scrambled Sobol set's inverse normal, fixed."""
+DRAWS_FILE = "band_draws.json"  # package data: the draws below, as made by compute_draws
+
+
+def compute_draws() -> np.ndarray:
+    """(BAND_DRAWS, 4) standard normal draws: a scrambled Sobol set's inverse normal."""
     from scipy.stats import norm, qmc
 
     u = qmc.Sobol(d=4, scramble=True, seed=7).random(BAND_DRAWS)
     return norm.ppf(np.clip(u, 1e-6, 1 - 1e-6))
+
+
+def draws_record() -> dict:
+    """What :data:`DRAWS_FILE` holds: :func:`compute_draws` and the scipy that made them."""
+    import scipy
+
+    return {
+        "how": "scipy.stats.qmc.Sobol(d=4, scramble=True, seed=7).random(128), clipped to "
+        "[1e-6, 1 - 1e-6], through scipy.stats.norm.ppf (metagen.model.band.compute_draws)",
+        "scipy": scipy.__version__,
+        "draws": compute_draws().tolist(),
+    }
+
+
+def _draws() -> np.ndarray:
+    """The fixed draws, read from the package: importing scipy.stats to make them took 1.3 s
+    of `metagen predict`'s 2.5 s for a mapped design, and a table read back is the same set
+    under any scipy (a new Sobol scrambling would otherwise move every band)."""
+    import json
+    from importlib import resources
+
+    text = resources.files("metagen.model").joinpath(DRAWS_FILE).read_text()
+    return np.array(json.loads(text)["draws"], dtype=float)
 
 
 _Z: list[np.ndarray] = []
