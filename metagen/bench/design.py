@@ -28,8 +28,6 @@ def run_design(quick: bool = False, progress=None) -> dict:
 
     import numpy as np
 
-    from ..errors import ParameterError
-    from ..model.predict import screen_designs
     from ..search.screen import evaluate
 
     rows = []
@@ -63,15 +61,7 @@ def run_design(quick: bool = False, progress=None) -> dict:
         "b": rng.uniform(0.15, 0.38, n),
         "c": rng.uniform(4.0, 5.2, n),
     }
-    t0 = time.perf_counter()
-    designs = []
-    for i in range(n):
-        try:
-            designs.append(Design(a=float(kw["a"][i]), b=float(kw["b"][i]), c=float(kw["c"][i])))
-        except ParameterError:
-            pass
-    screen_designs(designs)
-    per_design = (time.perf_counter() - t0) / n
+    designs, per_design = _per_design(kw)
     evaluate(**{k: v[:4] for k, v in kw.items()})  # warm (the paper's geometry, once)
     sec, res = median_time(lambda: _fresh(evaluate, kw), 3)
     big = {k: np.tile(v, 8) for k, v in kw.items()}
@@ -94,6 +84,24 @@ def run_design(quick: bool = False, progress=None) -> dict:
     }
 
 
+def _per_design(kw: dict) -> tuple[list, float]:
+    """The per-design path the screen replaced (Design + screen_designs) on the candidates
+    ``kw`` (arrays by field): the valid designs and its seconds per candidate."""
+    from ..errors import ParameterError
+    from ..model.predict import screen_designs
+
+    n = len(next(iter(kw.values())))
+    t0 = time.perf_counter()
+    designs = []
+    for i in range(n):
+        try:
+            designs.append(Design(**{k: v[i].item() for k, v in kw.items()}))
+        except ParameterError:
+            pass
+    screen_designs(designs)
+    return designs, (time.perf_counter() - t0) / n
+
+
 def _fresh(fn, kw: dict):
     """``fn(**kw)`` with the screen's row memos emptied first: each repeat computes every
     candidate (a search meets a row again only across searches)."""
@@ -111,8 +119,6 @@ def _every_variable_free(n: int) -> dict:
     per-design path (Design + screen_designs) on the same candidates."""
     import numpy as np
 
-    from ..errors import ParameterError
-    from ..model.predict import screen_designs
     from ..search.screen import evaluate
 
     rng = np.random.default_rng(2)
@@ -121,15 +127,7 @@ def _every_variable_free(n: int) -> dict:
     kw["pores"] = rng.integers(6, 13, n)
     kw["layers"] = rng.integers(2, 11, n)
     sec, res = median_time(lambda: _fresh(evaluate, kw), 3)
-    t0 = time.perf_counter()
-    designs = []
-    for i in range(n):
-        try:
-            designs.append(Design(**{k: v[i].item() for k, v in kw.items()}))
-        except ParameterError:
-            pass
-    screen_designs(designs)
-    per_design = (time.perf_counter() - t0) / n
+    _, per_design = _per_design(kw)
     return {
         "candidates": n,
         "valid": int(res.valid.sum()),

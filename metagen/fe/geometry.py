@@ -813,7 +813,7 @@ def min_jacobian_ratio(nodes: np.ndarray, tets: np.ndarray) -> np.ndarray:
     dN = np.concatenate([dN, dq], axis=0)
     X = nodes[tets]
     # J[e, q] = X[e]^T dN[q] by a batched product, its determinant written out: 0.04 s on
-    # the default mesh against 0.16 s for einsum and numpy's LU determinant (same to 3e-16)
+    # the default mesh against 0.11-0.16 s for einsum and numpy's LU determinant (same to 3e-16)
     J = np.swapaxes(X, 1, 2)[:, None] @ dN[None]
     det = (
         J[..., 0, 0] * (J[..., 1, 1] * J[..., 2, 2] - J[..., 1, 2] * J[..., 2, 1])

@@ -47,7 +47,7 @@ def draws_record() -> dict:
 
 def _draws() -> np.ndarray:
     """The fixed draws, read from the package: importing scipy.stats to make them took 1.3 s
-    of `metagen predict`'s 2.5 s for a mapped design, and a table read back is the same set
+    of `metagen predict`'s 2.2 s for a mapped design, and a table read back is the same set
     under any scipy (a new Sobol scrambling would otherwise move every band)."""
     import json
     from importlib import resources
