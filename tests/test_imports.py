@@ -157,17 +157,23 @@ def test_no_print_in_the_library():
         assert not calls, path
 
 
-def test_a_mapped_prediction_loads_no_scipy_stats():
-    """scipy.stats costs 1.3 s to import here, half of `metagen predict` for a mapped design
-    (the band's fixed draws are package data): the command's process never loads it."""
+def test_a_mapped_prediction_and_the_search_sample_load_no_scipy_stats():
+    """scipy.stats costs 1.1-1.3 s to import here, half of `metagen predict` for a mapped
+    design (the band's fixed draws are package data) and a quarter of a `metagen design
+    --verify none` (its Sobol sample is metagen's own): neither process loads it."""
     import subprocess
     import sys
 
     code = (
         "import sys\n"
+        "import numpy as np\n"
         "from metagen.cli import main\n"
+        "from metagen.search.inverse import DEFAULT_BOUNDS, Space\n"
         "sys.argv = ['metagen', 'predict', '--a', '-0.2', '--b', '0.3', '--json']\n"
         "try:\n    main()\nexcept SystemExit as e:\n    assert not e.code, e.code\n"
+        "free = tuple(DEFAULT_BOUNDS)\n"
+        "u = Space(free, DEFAULT_BOUNDS).sample(2048, np.random.default_rng(0))\n"
+        "assert len(u['a']) == 2048\n"
         "print('STATS', 'scipy.stats' in sys.modules, file=sys.stderr)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)

@@ -215,11 +215,9 @@ class Space:
                 raise ParameterError(f"bounds of {name}", (lo, hi), "LO < HI")
 
     def sample(self, n: int, rng: np.random.Generator) -> dict:
-        from scipy.stats import qmc
+        from .sobol import sobol
 
-        m = 1 << max(1, math.ceil(math.log2(n)))
-        u = qmc.Sobol(len(self.free), scramble=True, seed=rng).random(m)[:n]
-        return self._scale(u)
+        return self._scale(sobol(n, len(self.free), rng))
 
     def _scale(self, u: np.ndarray) -> dict:
         out = {}
