@@ -220,3 +220,21 @@ def format_sweep(rep: dict, folder) -> str:
         lines.append(f"  FAILED {f['key']}: {f['error']}")
     lines.append(f"  surrogate.json and the CSVs in {folder}")
     return "\n".join(lines)
+
+
+def format_convergence(rep: dict) -> str:
+    """The fitted designs' own convergence: the default mesh against the coarse one."""
+    lines = [
+        f"the fitted designs at the default mesh: {rep['pairs']} of {rep['designs']} done "
+        "(the rest: run it again, it resumes)"
+    ]
+    for name, m in rep["coarse_vs_default"].items():
+        lines.append(
+            f"  the default mesh moves {name} by {m['median']:.1%} (median), {m['max']:.1%} "
+            f"(worst) on {m['designs']} fitted designs"
+        )
+    for name, sd in rep["mesh_sd"].items():
+        shipped = rep["mesh_sd_shipped"].get(name)
+        was = f" (the bands add {shipped:.1%}, from the held-out designs)" if shipped else ""
+        lines.append(f"  {name}: the anchored ratio's log sd over these designs {sd:.1%}{was}")
+    return "\n".join(lines)

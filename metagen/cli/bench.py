@@ -54,6 +54,15 @@ def bench(
     targets: Annotated[
         int, typer.Option(help="design --verify: how many random targets.", min=1, max=500)
     ] = 20,
+    convergence: Annotated[
+        bool,
+        typer.Option(
+            "--convergence",
+            help="fe-sweep: the fitted designs of OUT/fe_domain again at the default mesh "
+            "(each point's convergence; resumable), instead of the sweep.",
+            metavar="",
+        ),
+    ] = False,
 ):
     """Time the geometry (and model) against their baselines, side by side in one run."""
     with C.guard("benchmarking", {}):
@@ -102,7 +111,13 @@ def bench(
                 n=2 if quick else targets, progress=progress
             )
             blobs["design_verify.csv"] = csv_bytes(v["rows"])
-        if what == BenchWhat.fe_sweep:  # not part of all: an hour of FE
+        if what == BenchWhat.fe_sweep and convergence:  # hours of FE: asked for by name
+            from ..search.fe_data import convergence as fe_convergence
+
+            result["fe_convergence"] = fe_convergence(
+                Path(out) / "fe_domain", scheduler=scheduler, progress=progress
+            )
+        elif what == BenchWhat.fe_sweep:  # not part of all: an hour of FE
             from ..search.fe_data import sweep_and_fit
 
             result["fe_sweep"] = sweep_and_fit(
@@ -135,6 +150,8 @@ def bench(
                 C.echo(bench_design.format_design(result["design"]))
             if "fe_sweep" in result:
                 C.echo(bench_fe.format_sweep(result["fe_sweep"], Path(out) / "fe_domain"))
+            if "fe_convergence" in result:
+                C.echo(bench_fe.format_convergence(result["fe_convergence"]))
             if "fe_nonlinear" in result:
                 from ..bench import fe_nonlinear as bench_nl
 

@@ -219,6 +219,75 @@ def rows_of(path) -> list[dict]:
     return read_csv(path)[1] if Path(path).exists() else []
 
 
+def convergence(
+    folder,
+    *,
+    scheduler: str | None = None,
+    n_workers: int | None = None,
+    engine: str = "dask",
+    progress=None,
+) -> dict:
+    """The fitted designs again at the default mesh (``metagen bench fe-sweep
+    --convergence``): each point of the space-filling and adaptive draws in ``folder`` gets
+    its own convergence, in ``<draw>-default.csv`` beside its coarse row (the same keys;
+    resumable, so it can be run a piece at a time), and the report measures the coarse
+    data's error over the pairs done: each constant's change as ``metagen bench fe-sweep``
+    reports the held-out designs', and the log sd that the bands add for it (``mesh_term``,
+    against the shipped surrogate's ``mesh_sd``)."""
+    from pathlib import Path
+
+    from ..model.surrogate import load
+    from . import surrogate_fit as sf
+
+    folder = Path(folder)
+    coarse, default = [], []
+    for draw in ("space-filling", "adaptive"):
+        rows = rows_of(folder / f"{draw}.csv")
+        if not rows:
+            raise ParameterError(
+                "the FE data", str(folder / f"{draw}.csv"), "the sweep's CSV (run the sweep first)"
+            )
+        # the tasks are keyed by their index: the same design must get the same key
+        rows = sorted(rows, key=lambda r: r["key"])
+        if [r["key"] for r in rows] != [f"{draw}-{i:04d}" for i in range(len(rows))]:
+            raise ParameterError(
+                "the FE data",
+                str(folder / f"{draw}.csv"),
+                f"rows keyed {draw}-0000 on without a gap (the sweep's own CSV)",
+            )
+        designs = [{f: _typed(f, r[f]) for f in FIELDS} for r in rows]
+        out = folder / f"{draw}-default.csv"
+        run(
+            draw,
+            len(designs),
+            out,
+            level="default",
+            designs=designs,
+            scheduler=scheduler,
+            n_workers=n_workers,
+            engine=engine,
+            progress=None
+            if progress is None
+            else (
+                lambda done, total, d=draw: progress(f"{d} at the default mesh: {done} of {total}")
+            ),
+        )
+        coarse += rows
+        default += rows_of(out)
+    anchors = (anchor_of("coarse"), anchor_of("default"))
+    return {
+        "pairs": sum(1 for r in default if not r.get("fe_error")),
+        "designs": len(coarse),
+        "coarse_vs_default": sf.mesh_change(coarse, default, anchors),
+        "mesh_sd": sf.mesh_term(coarse, default, anchors),
+        "mesh_sd_shipped": load().info.get("mesh_sd", {}),
+    }
+
+
+def _typed(name: str, value):
+    return int(float(value)) if name in ("pores", "layers") else float(value)
+
+
 def sweep_and_fit(
     folder,
     n_space: int = 160,

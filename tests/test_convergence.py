@@ -1,0 +1,92 @@
+"""`metagen bench fe-sweep --convergence`: the fitted designs again at the default mesh,
+paired with their coarse rows by key, resumable, measured as the held-out pairs are."""
+
+import math
+import shutil
+from pathlib import Path
+
+import pytest
+
+from metagen.search import fe_data
+
+DATA = Path(__file__).resolve().parent.parent / "docs" / "fe_domain"
+
+
+def _first_rows(src: Path, dst: Path, n: int) -> None:
+    lines = src.read_text().splitlines(keepends=True)
+    dst.write_text("".join(lines[: n + 1]))
+
+
+@pytest.fixture
+def folder(tmp_path):
+    out = tmp_path / "fe_domain"
+    out.mkdir()
+    _first_rows(DATA / "space-filling.csv", out / "space-filling.csv", 2)
+    _first_rows(DATA / "adaptive.csv", out / "adaptive.csv", 1)
+    return out
+
+
+def test_each_fitted_design_gets_its_default_mesh_row_and_the_change_is_measured(
+    folder, monkeypatch
+):
+    calls = []
+    coarse = {
+        r["key"]: r
+        for d in ("space-filling", "adaptive")
+        for r in fe_data.rows_of(folder / f"{d}.csv")
+    }
+
+    def stand_in(payload):  # a known mesh change: k +2 %, k_b -10 %
+        calls.append(payload)
+        assert payload["level"] == "default"
+        key = next(
+            k
+            for k, r in coarse.items()
+            if r["draw"] == payload["draw"]
+            and all(math.isclose(float(r[f]), float(payload["design"][f])) for f in fe_data.FIELDS)
+        )
+        r = coarse[key]
+        return [
+            {
+                "draw": payload["draw"],
+                "level": "default",
+                **payload["design"],
+                "fe_k_N_per_m": float(r["fe_k_N_per_m"]) * 1.02,
+                "fe_kb_N_m": float(r["fe_kb_N_m"]) * 0.9,
+                "fe_delta_b": float(r["fe_delta_b"]),
+            }
+        ]
+
+    monkeypatch.setattr(fe_data, "calibrate_point", stand_in)
+    monkeypatch.setattr(fe_data, "anchor_of", lambda level: {"k": 1.0, "kb": 1.0, "level": level})
+    rep = fe_data.convergence(folder, engine="serial")
+    assert len(calls) == 3 and rep["pairs"] == 3 and rep["designs"] == 3
+    for draw in ("space-filling", "adaptive"):  # the same keys as the coarse rows
+        keys = [r["key"] for r in fe_data.rows_of(folder / f"{draw}-default.csv")]
+        assert keys == [r["key"] for r in fe_data.rows_of(folder / f"{draw}.csv")]
+    ch = rep["coarse_vs_default"]
+    assert ch["k"]["median"] == pytest.approx(0.02) and ch["kb"]["max"] == pytest.approx(0.1)
+    assert ch["delta_b"]["max"] == pytest.approx(0.0, abs=1e-12)
+    assert rep["mesh_sd"]["kb"] == pytest.approx(-math.log(0.9))
+    assert set(rep["mesh_sd_shipped"]) == {"k", "kb"}
+    # it resumes: the rows already written are not computed again
+    fe_data.convergence(folder, engine="serial")
+    assert len(calls) == 3
+
+
+def test_without_the_sweeps_csv_it_says_what_to_run(tmp_path):
+    from metagen.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="run the sweep first"):
+        fe_data.convergence(tmp_path, engine="serial")
+
+
+def test_the_cli_refuses_a_folder_without_the_sweep(tmp_path):
+    from typer.testing import CliRunner
+
+    from metagen.cli import app
+
+    shutil.rmtree(tmp_path, ignore_errors=True)
+    res = CliRunner().invoke(app, ["bench", "fe-sweep", "--convergence", "--out", str(tmp_path)])
+    assert res.exit_code != 0 and "Traceback" not in res.output
+    assert "run the sweep first" in res.output
