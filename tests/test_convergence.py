@@ -90,3 +90,27 @@ def test_the_cli_refuses_a_folder_without_the_sweep(tmp_path):
     res = CliRunner().invoke(app, ["bench", "fe-sweep", "--convergence", "--out", str(tmp_path)])
     assert res.exit_code != 0 and "Traceback" not in res.output
     assert "run the sweep first" in res.output
+
+
+def test_the_readmes_convergence_table_is_what_the_committed_pairs_give():
+    """The README's table of the fitted designs' own convergence is recomputed from the
+    committed CSVs (the coarse rows and their default-mesh rows, paired by key)."""
+    import re
+
+    from metagen.search import surrogate_fit as sf
+
+    coarse = fe_data.rows_of(DATA / "space-filling.csv") + fe_data.rows_of(DATA / "adaptive.csv")
+    default = fe_data.rows_of(DATA / "space-filling-default.csv") + fe_data.rows_of(
+        DATA / "adaptive-default.csv"
+    )
+    assert default, "no default-mesh rows committed"
+    now = sf.mesh_change(coarse, default)
+    readme = (DATA.parent.parent / "README.md").read_text()
+    for name, label in (("k", "k"), ("kb", "k_b"), ("delta_b", "delta_b")):
+        row = re.search(
+            rf"^\| {label}, fitted designs \| (\d+) \| ([\d.]+) % \| ([\d.]+) % \|", readme, re.M
+        )
+        assert row, f"the README's convergence table has no row for {label}"
+        assert int(row[1]) == now[name]["designs"]
+        assert float(row[2]) == pytest.approx(100 * now[name]["median"], abs=0.051)
+        assert float(row[3]) == pytest.approx(100 * now[name]["max"], abs=0.051)
