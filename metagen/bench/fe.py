@@ -224,9 +224,10 @@ def format_sweep(rep: dict, folder) -> str:
 
 def format_convergence(rep: dict) -> str:
     """The fitted designs' own convergence: the default mesh against the coarse one."""
+    left = rep["designs"] - rep["pairs"]
     lines = [
-        f"the fitted designs at the default mesh: {rep['pairs']} of {rep['designs']} done "
-        "(the rest: run it again, it resumes)"
+        f"the fitted designs at the default mesh: {rep['pairs']} of {rep['designs']}"
+        + (f" (the other {left}: run it again, it resumes)" if left else "")
     ]
     for name, m in rep["coarse_vs_default"].items():
         lines.append(
