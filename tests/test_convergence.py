@@ -1,6 +1,7 @@
 """`metagen bench fe-sweep --convergence`: the fitted designs again at the default mesh,
 paired with their coarse rows by key, resumable, measured as the held-out pairs are."""
 
+import json
 import math
 import shutil
 from pathlib import Path
@@ -69,6 +70,12 @@ def test_each_fitted_design_gets_its_default_mesh_row_and_the_change_is_measured
     assert ch["delta_b"]["max"] == pytest.approx(0.0, abs=1e-12)
     assert rep["mesh_sd"]["kb"] == pytest.approx(-math.log(0.9))
     assert set(rep["mesh_sd_shipped"]) == {"k", "kb"}
+    sp = rep["spread"]["kb"]  # every design 10 % lower: a shift, no spread
+    assert sp["mean"] == pytest.approx(math.log(0.9)) and sp["sd"] == pytest.approx(0, abs=1e-12)
+    assert sp["lower_at_default"] == 1.0
+    assert sum(b["designs"] for b in sp["by_hinge"]) == 3
+    assert rep["spread"]["k"]["mean"] == pytest.approx(math.log(1.02))
+    json.dumps(rep, allow_nan=False)  # the report as --json writes it: no inf, no NaN
     # it resumes: the rows already written are not computed again
     fe_data.convergence(folder, engine="serial")
     assert len(calls) == 3

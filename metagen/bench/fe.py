@@ -238,4 +238,25 @@ def format_convergence(rep: dict) -> str:
         shipped = rep["mesh_sd_shipped"].get(name)
         was = f" (the bands add {shipped:.1%}, from the held-out designs)" if shipped else ""
         lines.append(f"  {name}: the anchored ratio's log sd over these designs {sd:.1%}{was}")
+        sp = rep["spread"].get(name)
+        if sp:
+            inside = sp["within_band_90"]
+            lines.append(
+                f"    mean {sp['mean']:+.1%}, sd {sp['sd']:.1%}, lower at the default mesh for "
+                f"{sp['lower_at_default']:.0%}"
+                + ("" if inside is None else f"; {inside:.0%} inside the bands' 90 % mesh term")
+            )
+            lines.append(
+                "    median |change| by hinge: "
+                + ", ".join(
+                    (
+                        f"{b['hinge_mm'][0]:g}-{b['hinge_mm'][1]:g} mm"
+                        if b["hinge_mm"][1] is not None
+                        else f"above {b['hinge_mm'][0]:g} mm"
+                    )
+                    + f" {b['median_abs']:.1%} "
+                    f"({b['designs']})"
+                    for b in sp["by_hinge"]
+                )
+            )
     return "\n".join(lines)

@@ -232,8 +232,10 @@ def convergence(
     its own convergence, in ``<draw>-default.csv`` beside its coarse row (the same keys;
     resumable, so it can be run a piece at a time), and the report measures the coarse
     data's error over the pairs done: each constant's change as ``metagen bench fe-sweep``
-    reports the held-out designs', and the log sd that the bands add for it (``mesh_term``,
-    against the shipped surrogate's ``mesh_sd``)."""
+    reports the held-out designs', the log sd that the bands add for it (``mesh_term``,
+    against the shipped surrogate's ``mesh_sd``) and how the change spreads
+    (:func:`~metagen.search.surrogate_fit.mesh_spread`: its mean, the share inside the bands'
+    term, its size by hinge)."""
     from pathlib import Path
 
     from ..model.surrogate import load
@@ -255,7 +257,7 @@ def convergence(
                 str(folder / f"{draw}.csv"),
                 f"rows keyed {draw}-0000 on without a gap (the sweep's own CSV)",
             )
-        designs = [{f: _typed(f, r[f]) for f in FIELDS} for r in rows]
+        designs = [{f: getattr(sf.design_of(r), f) for f in FIELDS} for r in rows]
         out = folder / f"{draw}-default.csv"
         run(
             draw,
@@ -275,17 +277,16 @@ def convergence(
         coarse += rows
         default += rows_of(out)
     anchors = (anchor_of("coarse"), anchor_of("default"))
+    shipped = load().info.get("mesh_sd", {})
     return {
         "pairs": sum(1 for r in default if not r.get("fe_error")),
         "designs": len(coarse),
+        "anchors": {"coarse": anchors[0], "default": anchors[1]},
         "coarse_vs_default": sf.mesh_change(coarse, default, anchors),
         "mesh_sd": sf.mesh_term(coarse, default, anchors),
-        "mesh_sd_shipped": load().info.get("mesh_sd", {}),
+        "mesh_sd_shipped": shipped,
+        "spread": sf.mesh_spread(coarse, default, anchors, shipped),
     }
-
-
-def _typed(name: str, value):
-    return int(float(value)) if name in ("pores", "layers") else float(value)
 
 
 def sweep_and_fit(

@@ -269,22 +269,64 @@ def to_dict(sur: Surrogate, report: dict | None = None) -> dict:
     }
 
 
-def mesh_term(coarse: Sequence[dict], default: Sequence[dict], anchors: tuple[dict, dict]) -> dict:
-    """The coarse data's own error as a log sd, for each fitted constant: the root mean
-    square of ln(anchored ratio at the default mesh / at the coarse mesh) over the designs
-    with both (the surrogate is fitted on coarse ratios; a print is the converged part's).
-    One number a constant, not a per-design one: 12 designs do not say how it varies."""
+def _anchored_logs(coarse, default, anchors) -> dict:
+    """{constant: [(coarse row, ln(anchored ratio at the default mesh / at the coarse))]} over
+    the designs with both (paired by key)."""
     by_key = {r["key"]: r for r in coarse}
     out = {}
     for col, name in (("fe_k_N_per_m", "k"), ("fe_kb_N_m", "kb")):
         scale = anchors[0][name] / anchors[1][name]  # coarse paper / default paper
-        logs = [
-            math.log(float(r[col]) / float(by_key[r["key"]][col]) * scale)
+        out[name] = [
+            (by_key[r["key"]], math.log(float(r[col]) / float(by_key[r["key"]][col]) * scale))
             for r in default
             if r.get(col) and by_key.get(r["key"], {}).get(col)
         ]
-        if logs:
-            out[name] = float(np.sqrt(np.mean(np.square(logs))))
+    return out
+
+
+def mesh_term(coarse: Sequence[dict], default: Sequence[dict], anchors: tuple[dict, dict]) -> dict:
+    """The coarse data's own error as a log sd, for each fitted constant: the root mean
+    square of ln(anchored ratio at the default mesh / at the coarse mesh) over the designs
+    with both (the surrogate is fitted on coarse ratios; a print is the converged part's).
+    One number a constant, not a per-design one (the fitted designs' pairs show no trend
+    with the hinge: :func:`mesh_spread`)."""
+    return {
+        name: float(np.sqrt(np.mean(np.square([x for _r, x in pairs]))))
+        for name, pairs in _anchored_logs(coarse, default, anchors).items()
+        if pairs
+    }
+
+
+HINGE_BINS_MM = (0.0, 0.5, 0.8, 1.1, 1.6, math.inf)
+
+
+def mesh_spread(coarse, default, anchors, sd: dict) -> dict:
+    """How the anchored log change spreads, for each constant: its mean and sd, the share
+    inside the bands' 90 % mesh term (1.645 ``sd[name]``), and its median size within bins
+    of the thinnest hinge (``HINGE_BINS_MM``), to see whether it varies with it."""
+    out = {}
+    for name, pairs in _anchored_logs(coarse, default, anchors).items():
+        if not pairs:
+            continue
+        x = np.array([v for _r, v in pairs])
+        hinge = np.array([float(r["hinge_mm"]) for r, _v in pairs])
+        bins = []
+        for lo, hi in zip(HINGE_BINS_MM[:-1], HINGE_BINS_MM[1:], strict=True):
+            sel = (hinge >= lo) & (hinge < hi)
+            if sel.any():
+                bins.append(
+                    {"hinge_mm": [lo, hi if math.isfinite(hi) else None], "designs": int(sel.sum()),
+                     "median_abs": float(np.median(np.abs(x[sel])))}
+                )  # fmt: skip
+        out[name] = {
+            "mean": float(x.mean()),
+            "sd": float(x.std()),
+            "lower_at_default": float(np.mean(x < 0)),
+            "within_band_90": float(np.mean(np.abs(x) <= 1.645 * sd[name]))
+            if sd.get(name)
+            else None,
+            "by_hinge": bins,
+        }
     return out
 
 
