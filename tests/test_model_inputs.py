@@ -242,14 +242,15 @@ def test_the_tallest_column_with_a_soft_hinge_is_bounded():
 
 
 def test_a_hard_column_stops_at_its_time_budget_and_says_so():
-    # the same column under a 1 s budget: it returns what it has, flagged, not a hang
+    # the same column (about 1.2 s to its end here) under a 0.3 s budget: it returns what
+    # it has, flagged, not a hang
     p = params_from_design(Design(layers=11)).with_overrides(kb=3.6e-9)
     t0 = time.perf_counter()
-    d = predict(p, time_budget_s=1.0).to_dict()
-    assert time.perf_counter() - t0 < 1.0 + 3.0  # one Newton batch may finish past it
+    d = predict(p, time_budget_s=0.3).to_dict()
+    assert time.perf_counter() - t0 < 0.3 + 3.0  # one Newton batch may finish past it
     check_contract(d)
     assert d["solver"]["timed_out"] and not d["solver"]["converged"]
-    assert any("time budget of 1 s ran out" in n for n in d["notes"])
+    assert any("time budget of 0.3 s ran out" in n for n in d["notes"])
 
 
 def test_convergence_is_measured_against_the_terms_of_each_row():
