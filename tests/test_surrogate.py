@@ -17,6 +17,7 @@ from metagen.model.params import PAPER_K, PAPER_KB
 from metagen.model.surrogate import OUTSIDE_SD, Z90, load, matern52
 from metagen.part.features import Features, toothed_rows
 from metagen.search import surrogate_fit as sf
+from metagen.search import verify
 from metagen.search.screen import evaluate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,27 +34,30 @@ def shipped():
 
 
 def test_the_held_out_measures_are_recomputed_from_the_csv(shipped):
-    """The README's held-out figures and the shipped report are what the held-out rows
-    give now: errors and the 90 % band's coverage, recomputed."""
+    """The README's held-out figures and the shipped report are what the held-out rows at
+    the fit's mesh give now: errors and the 90 % band's coverage, recomputed."""
     anchor = shipped.info["anchor"]
-    now = sf.measure(shipped, _rows("holdout.csv"), anchor)
+    now = sf.measure(shipped, _rows("holdout-default.csv"), anchor, shipped.info["mesh_sd"])
     stated = shipped.info["report"]["held_out"]
     readme = (ROOT / "README.md").read_text()
     for name in ("k", "kb"):
-        for key in ("median", "max", "coverage_90"):
+        for key in ("median", "max", "coverage_90", "coverage_90_with_mesh"):
             assert now[name][key] == pytest.approx(stated[name][key], rel=1e-9)
         row = re.search(
-            rf"^\| {name} \| (\d+) \| ([\d.]+) % \| ([\d.]+) % \| (\d+) % \|", readme, re.M
+            rf"^\| {name} \| (\d+) \| ([\d.]+) % \| ([\d.]+) % \| (\d+) % \| (\d+) % \|",
+            readme,
+            re.M,
         )
         assert row, f"the README's held-out table has no row for {name}"
         assert int(row[1]) == now[name]["designs"]
         assert float(row[2]) == pytest.approx(100 * now[name]["median"], abs=0.051)
         assert float(row[3]) == pytest.approx(100 * now[name]["max"], abs=0.051)
         assert int(row[4]) == round(100 * now[name]["coverage_90"])
+        assert int(row[5]) == round(100 * now[name]["coverage_90_with_mesh"])
 
 
 def test_the_fit_never_saw_the_held_out_designs(shipped):
-    held = sf.dataset(_rows("holdout.csv"), shipped.info["anchor"], with_anchor=False)[0]
+    held = sf.dataset(_rows("holdout-default.csv"), shipped.info["anchor"], with_anchor=False)[0]
     X = shipped.processes["kb"].X
     d = np.sqrt(((held[:, None, :] - X[None, :, :]) ** 2).sum(-1))
     assert d.min() > 1e-9
@@ -182,7 +186,9 @@ def test_the_shipped_file_is_what_the_sweep_writes(shipped):
     rep = d["info"]["report"]
     assert d["info"]["designs"]["kb"] - 1 >= 200  # FE-calibrated designs, the anchor aside
     assert rep["designs"]["holdout"] >= 40
-    assert d["info"]["anchor"]["level"] == "coarse"
+    # fitted at the default mesh (every design has its row there), and FE-in-the-loop checks
+    # at the same level, so the search's proposals and its check are one tier's numbers
+    assert d["info"]["anchor"]["level"] == "default" == verify.LEVEL
 
 
 def test_conditioning_on_new_fe_points_moves_the_surrogate_there_only():
@@ -206,19 +212,22 @@ def test_conditioning_on_new_fe_points_moves_the_surrogate_there_only():
     assert params_from_design(d).kb == before.kb  # the shipped surrogate again
 
 
-def test_every_band_carries_the_coarse_datas_own_error(shipped):
-    """The surrogate is fitted on coarse-mesh ratios and a print is the converged part: the
-    k and k_b bands add the coarse data's error against the default mesh (the shipped
-    mesh_sd is what the held-out CSVs give), and with it the band holds the default-mesh
-    value of every one of the 12 held-out designs for k_b (9 of 12 without it)."""
-    anchors = (shipped.info["anchor"], shipped.info["anchor_default"])
-    held, default = _rows("holdout.csv"), _rows("holdout-default.csv")
-    mesh = sf.mesh_term(held, default, anchors)
+def test_every_band_carries_the_meshs_own_error(shipped):
+    """The surrogate is fitted on default-mesh ratios and a print is the converged part: the
+    k and k_b bands add the default data's own error, taken as at most its last change (the
+    root mean square of the fitted designs' anchored change from the coarse mesh; the
+    shipped mesh_sd is what those CSVs give). The band without it already holds the
+    held-out designs' default-mesh values at the goal's 85 %; with it, more."""
+    anchors = (shipped.info["anchor_coarse"], shipped.info["anchor"])
+    fitted = _rows("space-filling.csv") + _rows("adaptive.csv")
+    fitted_default = _rows("space-filling-default.csv") + _rows("adaptive-default.csv")
+    mesh = sf.mesh_term(fitted, fitted_default, anchors)
     assert mesh == pytest.approx(shipped.info["mesh_sd"], rel=1e-12)
-    got = sf.measure(shipped, default, anchors[1], mesh)
-    for c, stated in shipped.info["report"]["held_out_default"].items():
-        assert got[c] == pytest.approx(stated, rel=1e-9)
-    assert got["kb"]["coverage_90"] < 0.85 <= got["kb"]["coverage_90_with_mesh"]
+    assert shipped.info["report"]["coarse_vs_default_draw"] == "fitted"
+    got = sf.measure(shipped, _rows("holdout-default.csv"), anchors[1], mesh)
+    for c in ("k", "kb"):
+        assert got[c]["designs"] == shipped.info["report"]["designs"]["holdout"]
+        assert 0.85 <= got[c]["coverage_90"] <= got[c]["coverage_90_with_mesh"]
     from metagen.model.params import surrogate_inputs
 
     d = Design(a=-0.25, b=0.2, c=4.2, pitch_z=12.0, pores=7, layers=3)

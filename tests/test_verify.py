@@ -1,7 +1,7 @@
 """FE in the loop: metagen design answers by the FE tier's verdict, not the cheap tier's.
 
-Most tests stand the FE calibration in with constants of a known error (a real coarse
-calibration costs ~15 s a design here); one runs the real FE tier end to end."""
+Most tests stand the FE calibration in with constants of a known error (a real calibration
+costs 7-15 s a design here); one runs the real FE tier end to end."""
 
 from dataclasses import replace
 
@@ -35,7 +35,8 @@ def _stand_in(monkeypatch, kb_factor: float):
         calls.append(design)
         p = params_from_design(design)
         p = replace(p, kb=p.kb * kb_factor, source={**p.source, "kb": "fe-anchored (stand-in)"})
-        return p, {"used": "fe-anchored", "calibration": {"level": "coarse", "cached": True}}
+        cal = {"level": fe_verify.LEVEL, "cached": True}
+        return p, {"used": "fe-anchored", "calibration": cal}
 
     monkeypatch.setattr(calibration, "params_for", params_for)
     monkeypatch.setattr(fe_verify, "calibrate_all", lambda designs, *a, **k: {})
@@ -97,16 +98,16 @@ def test_unverified_answers_say_so_and_never_leave_the_fe_data():
 
 
 def test_the_real_fe_tier_verifies_the_answer():
-    """One search through the real FE tier (coarse mesh, one candidate): whatever it
-    answers is what a fresh fe-anchored prediction of its design says."""
+    """One search through the real FE tier (its mesh, one candidate): whatever it answers
+    is what a fresh fe-anchored prediction of its design says."""
     res = search(
         [value_target("delta_b", "--delta-b", "0.01+-0.004")], _space(), top=1, verify_top=1
     )
     (e,) = res["designs"]
     assert e["verified"] is True
-    assert e["fe"]["calibration"]["level"] == "coarse"
+    assert e["fe"]["calibration"]["level"] == e["fe"]["level"] == fe_verify.LEVEL
     d = Design(**e["design"])
-    p, info = calibration.params_for(d, "fe-anchored", level="coarse")
+    p, info = calibration.params_for(d, "fe-anchored", level=fe_verify.LEVEL)
     assert info["calibration"]["cached"]  # the search calibrated it; this reads the cache
     met = all(m["met"] for m in forward(d, res_targets(res), params=p)[1].values())
     assert met == e["meets_targets"] == res["reachable"]

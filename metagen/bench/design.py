@@ -252,7 +252,7 @@ def random_targets(n: int, seed: int = 0) -> list[list]:
 
 def run_verify(n: int = 20, seed: int = 0, progress=None) -> dict:
     """The FE-verified search over ``n`` random reachable target sets: how often the design
-    it returns meets its targets under its fe-anchored (coarse-mesh) prediction, and the
+    it returns meets its targets under its fe-anchored prediction (FE-in-the-loop's mesh), and the
     same for ``--verify none`` (its winner calibrated afterwards, to judge it), with the
     search times. In-process searches over the default three free variables."""
     from ..calibration import params_for
@@ -304,6 +304,7 @@ def run_verify(n: int = 20, seed: int = 0, progress=None) -> dict:
             m: sorted(r[f"{m}_seconds"] for r in rows)[k // 2] for m in ("fe", "none")
         },
         "goal_hit_rate": 0.9,
+        "level": LEVEL,
     }
 
 
@@ -312,7 +313,7 @@ def format_verify(res: dict) -> str:
         [
             f"metagen design over {res['targets']} random reachable target sets (seed "
             f"{res['seed']}): hits = the returned design meets its targets under its "
-            "fe-anchored (coarse-mesh FE) prediction",
+            f"fe-anchored ({res.get('level', 'coarse')}-mesh FE) prediction",
             f"  --verify fe:   {res['verified_hit_rate']:.0%} of the target sets hit "
             f"(goal {res['goal_hit_rate']:.0%}); a design returned for "
             f"{res['verified_returned']:.0%}; median search {res['median_seconds']['fe']:.1f} s",

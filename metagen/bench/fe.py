@@ -193,10 +193,11 @@ def format_fe(res: dict) -> str:
 def format_sweep(rep: dict, folder) -> str:
     """The FE sweep's report: its designs, and the surrogate's errors and band coverage."""
     d = rep["designs"]
+    sweep = rep.get("sweep_level", rep["level"])
     lines = [
-        f"FE sweep ({rep['level']} mesh): {d['space_filling']} space-filling + "
-        f"{d['adaptive']} adaptive designs fitted, {d['holdout']} held out; "
-        f"{len(d['failed'])} failed; {rep['seconds']:.0f} s",
+        f"FE sweep ({sweep} mesh; the fit at the {rep['level']} mesh): "
+        f"{d['space_filling']} space-filling + {d['adaptive']} adaptive designs fitted, "
+        f"{d['holdout']} held out; {len(d['failed'])} failed; {rep['seconds']:.0f} s",
         f"  {'constant':<8} {'held-out median':>15} {'worst':>7} {'90% band holds':>15} "
         f"{'LOO median':>11} {'designs':>8}",
     ]
@@ -211,10 +212,25 @@ def format_sweep(rep: dict, folder) -> str:
             f"  {name:<8} {h['median']:>15.3%} {h['max']:>7.3%} {h['coverage_90']:>15.0%} "
             f"{'(the contour, not fitted)':>20} {h['designs']:>3}"
         )
-    for name, m in rep.get("coarse_vs_default", {}).items():
+    for name, sd in rep.get("mesh_sd", {}).items():
+        h = rep["held_out"].get(name, {})
         lines.append(
-            f"  the default mesh moves {name} by {m['median']:.1%} (median), "
-            f"{m['max']:.1%} (worst) on {m['designs']} held-out designs"
+            f"  the bands add {sd:.1%} for {name} (the mesh's own error); with it the 90 % "
+            f"band holds {h.get('coverage_90_with_mesh', float('nan')):.0%} of the held-out"
+        )
+    for key, draw in (
+        ("coarse_vs_default", rep.get("coarse_vs_default_draw", "held-out")),
+        ("coarse_vs_default_held_out", "held-out"),
+    ):
+        for name, m in rep.get(key, {}).items():
+            lines.append(
+                f"  the default mesh moves {name} by {m['median']:.1%} (median), "
+                f"{m['max']:.1%} (worst) on {m['designs']} {draw} designs"
+            )
+    for name, h in rep.get("held_out_coarse", {}).items():
+        lines.append(
+            f"  against the held-out designs' coarse values, {name}: median {h['median']:.1%}, "
+            f"worst {h['max']:.1%}; the 90 % band holds {h['coverage_90']:.0%}"
         )
     for f in d["failed"]:
         lines.append(f"  FAILED {f['key']}: {f['error']}")
@@ -236,7 +252,7 @@ def format_convergence(rep: dict) -> str:
         )
     for name, sd in rep["mesh_sd"].items():
         shipped = rep["mesh_sd_shipped"].get(name)
-        was = f" (the bands add {shipped:.1%}, from the held-out designs)" if shipped else ""
+        was = f" (the shipped bands add {shipped:.1%})" if shipped else ""
         lines.append(f"  {name}: the anchored ratio's log sd over these designs {sd:.1%}{was}")
         sp = rep["spread"].get(name)
         if sp:

@@ -256,9 +256,9 @@ def _convergence_text(conv: dict) -> str:
         return conv.get("why", "convergence not measured")
     n = next(v["designs"] for v in conv.values() if isinstance(v, dict))
     return (
-        "the default mesh moves "
+        "its error at most the default mesh's last change, "
         + ", ".join(parts).replace("_anchored", " (anchored)")
-        + f" on {n} held-out designs"
+        + f" from the coarse mesh on {n} {conv.get('draw', 'held-out')} designs"
     )
 
 
@@ -313,7 +313,7 @@ def design(
     verify: Annotated[
         Verify,
         typer.Option(
-            help="fe: calibrate the best candidates by FE (coarse mesh, cached) and answer by "
+            help="fe: calibrate the best candidates by FE (default mesh, cached) and answer by "
             "their fe-anchored predictions; none: the cheap tier alone, unverified."
         ),
     ] = "fe",

@@ -139,7 +139,7 @@ def onset_band(p: ModelParams) -> dict:
             notes.append(f"{share:.0%} of the draws have no {key}")
     out["why"] = (
         f"the 5th to 95th percentile of the screen's onsets over {BAND_DRAWS} draws of k and "
-        "k_b from the surrogate's predictive uncertainty (with the coarse FE data's own error) "
+        "k_b from the surrogate's predictive uncertainty (with the FE data's own mesh error) "
         "and of theta_c and r from the contour construction's resolution (a print error in "
         "the hinges moves them further: metagen calibrate --sensitivity)"
     )

@@ -289,8 +289,8 @@ def constant_rows(g: dict, f: dict) -> dict:
         "domain_sd": sur.domain_sd(X),
         "at_paper": at_paper,
     }
-    # the process's sd and the coarse data's own error against the default mesh (a print is
-    # the converged part, the data coarse; surrogate_fit.mesh_term)
+    # the process's sd and the FE data's own mesh error (a print is the converged part;
+    # surrogate_fit.mesh_term)
     mesh = sur.info.get("mesh_sd", {})
     for n, (_, sd) in pred.items():
         out[f"sd_{n}"] = np.where(at_paper, 0.0, np.hypot(sd, mesh.get(n, 0.0)))
@@ -327,9 +327,10 @@ def surrogate_inputs(design: Design) -> np.ndarray:
 def surrogate_text(name: str, sd: float) -> str:
     from .surrogate import Z90, load
 
-    n = load().info["designs"][name]
+    info = load().info
+    n, level = info["designs"][name], info["anchor"]["level"]
     return (
-        f"surrogate: Gaussian process on {n} coarse-mesh FE designs (metagen bench fe-sweep), "
+        f"surrogate: Gaussian process on {n} {level}-mesh FE designs (metagen bench fe-sweep), "
         f"90 % band x/ {math.exp(Z90 * sd):.3f}"
     )
 
@@ -348,7 +349,7 @@ def contact_text(name: str, sd: float) -> str:
 def params_from_design(design: Design, youngs: float | None = None) -> ModelParams:
     """The model for a design: n, l, a0 and the radii taken directly; k and k_b from the
     surrogate (:func:`constant_rows`: Gaussian processes over the design's geometric
-    measures, fitted to coarse-mesh FE calibrations over the whole search domain), alpha and
+    measures, fitted to default-mesh FE calibrations over the whole search domain), alpha and
     r from the contour's contact geometry (the FE tier's construction), each with its sd in
     ``source["uncertainty_sd"]`` (of the log-ratio). k and k_b scale with Y. A contour
     without teeth, or with teeth whose walls never meet, has no contact arms: alpha is the

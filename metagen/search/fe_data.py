@@ -211,6 +211,12 @@ def anchor_of(level: str) -> dict:
     }
 
 
+def _covers(rows: list[dict], refined: list[dict]) -> bool:
+    """Whether every row with FE values has a refined row with FE values (paired by key)."""
+    have = {r["key"] for r in refined if r.get("fe_k_N_per_m")}
+    return bool(refined) and all(r["key"] in have for r in rows if r.get("fe_k_N_per_m"))
+
+
 def rows_of(path) -> list[dict]:
     from pathlib import Path
 
@@ -227,10 +233,11 @@ def convergence(
     engine: str = "dask",
     progress=None,
 ) -> dict:
-    """The fitted designs again at the default mesh (``metagen bench fe-sweep
-    --convergence``): each point of the space-filling and adaptive draws in ``folder`` gets
-    its own convergence, in ``<draw>-default.csv`` beside its coarse row (the same keys;
-    resumable, so it can be run a piece at a time), and the report measures the coarse
+    """The sweep again at the default mesh (``metagen bench fe-sweep --convergence``): each
+    point of the space-filling, adaptive and held-out draws in ``folder`` gets its own
+    convergence, in ``<draw>-default.csv`` beside its coarse row (the same keys; resumable,
+    so it can be run a piece at a time; the fit and its held-out measures then use these
+    rows: :func:`sweep_and_fit`), and the report measures the coarse
     data's error over the pairs done: each constant's change as ``metagen bench fe-sweep``
     reports the held-out designs', the log sd that the bands add for it (``mesh_term``,
     against the shipped surrogate's ``mesh_sd``) and how the change spreads
@@ -243,8 +250,11 @@ def convergence(
 
     folder = Path(folder)
     coarse, default = [], []
-    for draw in ("space-filling", "adaptive"):
+    held = {"designs": 0, "pairs": 0}
+    for draw in ("space-filling", "adaptive", "holdout"):
         rows = rows_of(folder / f"{draw}.csv")
+        if not rows and draw != "space-filling":
+            continue  # a sweep run with --adaptive 0, say
         if not rows:
             raise ParameterError(
                 "the FE data", str(folder / f"{draw}.csv"), "the sweep's CSV (run the sweep first)"
@@ -274,6 +284,12 @@ def convergence(
                 lambda done, total, d=draw: progress(f"{d} at the default mesh: {done} of {total}")
             ),
         )
+        if draw == "holdout":  # measured at the fit's level, never fitted on
+            held = {
+                "designs": len(rows),
+                "pairs": sum(1 for r in rows_of(out) if not r.get("fe_error")),
+            }
+            continue
         coarse += rows
         default += rows_of(out)
     anchors = (anchor_of("coarse"), anchor_of("default"))
@@ -281,6 +297,7 @@ def convergence(
     return {
         "pairs": sum(1 for r in default if not r.get("fe_error")),
         "designs": len(coarse),
+        "held_out": held,
         "anchors": {"coarse": anchors[0], "default": anchors[1]},
         "coarse_vs_default": sf.mesh_change(coarse, default, anchors),
         "mesh_sd": sf.mesh_term(coarse, default, anchors),
@@ -303,8 +320,10 @@ def sweep_and_fit(
 ) -> dict:
     """The whole FE sweep and the surrogate's fit (``metagen bench fe-sweep``): the
     space-filling and held-out draws, then adaptive points where the first fit is least
-    sure of k_b, then the fit on all but the held-out rows and its measures. CSVs
-    (resumable) and ``surrogate.json`` in ``folder``. Returns the report."""
+    sure of k_b, then the fit on all but the held-out rows and its measures. Where every
+    design also has its default-mesh row (:func:`convergence`), the fit and its held-out
+    measures are at the default mesh, and the bands add the default data's own error.
+    CSVs (resumable) and ``surrogate.json`` in ``folder``. Returns the report."""
     import json
     import time
     from pathlib import Path
@@ -352,10 +371,38 @@ def sweep_and_fit(
         )
     train = first + rows_of(folder / "adaptive.csv")
     held = rows_of(folder / "holdout.csv")
-    say("fe sweep: the fit")
-    sur = sf.fit(train, anchor)
+    # the fit's level: the default mesh where every fitted and held-out design has its row
+    # there (convergence()), the sweep's own otherwise
+    refined = {
+        which: rows_of(folder / f"{draw}-default.csv")
+        for which, draw in (
+            ("space", "space-filling"),
+            ("adaptive", "adaptive"),
+            ("held", "holdout"),
+        )
+    }
+    fitted_default = refined["space"] + refined["adaptive"]
+    fit_level, fit_train, fit_held, fit_anchor = level, train, held, anchor
+    if level == "coarse" and _covers(train + held, fitted_default + refined["held"]):
+        fit_level, fit_train, fit_held = "default", fitted_default, refined["held"]
+        fit_anchor = anchor_of(fit_level)
+    say(f"fe sweep: the fit ({fit_level} mesh)")
+    sur = sf.fit(fit_train, fit_anchor)
+    mesh_sd = None
+    if fit_level != level:
+        # the default data's own error, added to every band (params.constant_rows): taken as
+        # at most its last change, the default mesh against the coarse on the fitted designs
+        anchors = (anchor, fit_anchor)
+        sur.info["anchor_coarse"] = anchor
+        mesh_sd = sur.info["mesh_sd"] = sf.mesh_term(train, fitted_default, anchors)
+        sur.info["mesh_sd_from"] = (
+            "the fitted designs' anchored ratios, the default mesh against the coarse: the "
+            "root mean square of their log change (the default mesh's error taken as at "
+            "most its last change)"
+        )
     report = {
-        "level": level,
+        "level": fit_level,
+        "sweep_level": level,
         "designs": {
             "space_filling": len(first),
             "adaptive": len(rows_of(folder / "adaptive.csv")),
@@ -365,25 +412,23 @@ def sweep_and_fit(
             ],
         },
         "leave_one_out": sf.leave_one_out(sur),
-        "held_out": sf.measure(sur, held, anchor),
+        "held_out": sf.measure(sur, fit_held, fit_anchor, mesh_sd),
         # theta_c and r are not fitted: the cheap tier's contour construction against the FE
         # tier's, on the held-out and on the training designs
         "contact_geometry": {
             "held_out": sf.contact_measure(held),
             "fitted": sf.contact_measure(train),
         },
-        "seconds": time.perf_counter() - t0,
     }
-    default = folder / "holdout-default.csv"
-    if default.exists():
-        say("fe sweep: the paper's design at the default mesh (the anchored convergence)")
-        anchors = (anchor, anchor_of("default"))
-        report["coarse_vs_default"] = sf.mesh_change(held, rows_of(default), anchors)
-        # the coarse data's own error, added to every band (params.constant_rows)
-        sur.info["mesh_sd"] = sf.mesh_term(held, rows_of(default), anchors)
-        sur.info["anchor_default"] = anchors[1]
-        report["held_out_default"] = sf.measure(
-            sur, rows_of(default), anchors[1], sur.info["mesh_sd"]
-        )
+    if mesh_sd is not None:
+        report["mesh_sd"] = mesh_sd
+        report["coarse_vs_default"] = sf.mesh_change(train, fitted_default, anchors)
+        report["coarse_vs_default_draw"] = "fitted"
+        report["coarse_vs_default_held_out"] = sf.mesh_change(held, refined["held"], anchors)
+        report["mesh_spread"] = sf.mesh_spread(train, fitted_default, anchors, mesh_sd)
+        # the same fit against the held-out designs' coarse values: what a coarse
+        # calibration would find
+        report["held_out_coarse"] = sf.measure(sur, held, anchor)
+    report["seconds"] = time.perf_counter() - t0
     (folder / "surrogate.json").write_text(json.dumps(sf.to_dict(sur, report)))
     return report

@@ -623,7 +623,7 @@ def search(
             "tiers": "the analytic screen (the surrogate's constants) proposes; the spring "
             "model (chain method, the surrogate's constants) confirms; "
             + (
-                f"the FE tier verifies the best {max(verify_top, top)} (coarse mesh, "
+                f"the FE tier verifies the best {max(verify_top, top)} ({fe_verify.LEVEL} mesh, "
                 "fe-anchored constants through the spring model) and only it decides"
                 if verify == "fe"
                 else "unverified: no FE (--verify none); designs outside the FE data are "
@@ -717,7 +717,9 @@ def _as_verified(e: dict, targets) -> None:
     verdict = _verdict(
         fe["margins"], targets, fe["prediction"], False, e["printability"]["warnings"]
     )
-    e["verdict"] = verdict.replace("(model:", "(fe-anchored:") + "; FE-verified (coarse mesh)"
+    e["verdict"] = (
+        verdict.replace("(model:", "(fe-anchored:") + f"; FE-verified ({fe['level']} mesh)"
+    )
     e["calibrated"] = {
         "used": "fe-anchored",
         "level": fe["level"],

@@ -1,7 +1,8 @@
 """Fit the surrogate (:mod:`metagen.model.surrogate`) to the FE sweep, and measure it.
 
-The rows are ``metagen bench fe-sweep``'s (docs/fe_domain/*.csv): one coarse-mesh FE
-calibration a design over the whole search domain. The targets are log-ratios to the
+The rows are ``metagen bench fe-sweep``'s (docs/fe_domain/*.csv): one FE calibration a
+design over the whole search domain, at the coarse mesh and again at the default one (the
+fit takes the default rows where every design has one). The targets are log-ratios to the
 paper's design's calibration at the same mesh (the fe-anchored constants); the paper's
 design is itself a training point, at zero. For each fitted constant (k and k_b; theta_c and
 r are the contour's own geometry, which :func:`contact_measure` checks against the FE tier's):
@@ -285,9 +286,10 @@ def _anchored_logs(coarse, default, anchors) -> dict:
 
 
 def mesh_term(coarse: Sequence[dict], default: Sequence[dict], anchors: tuple[dict, dict]) -> dict:
-    """The coarse data's own error as a log sd, for each fitted constant: the root mean
-    square of ln(anchored ratio at the default mesh / at the coarse mesh) over the designs
-    with both (the surrogate is fitted on coarse ratios; a print is the converged part's).
+    """The mesh's own error as a log sd, for each fitted constant: the root mean square of
+    ln(anchored ratio at the default mesh / at the coarse mesh) over the designs with both:
+    the coarse data's error against the default mesh, and the bound taken for the default
+    data's own (its error at most its last change; a print is the converged part).
     One number a constant, not a per-design one (the fitted designs' pairs show no trend
     with the hinge: :func:`mesh_spread`)."""
     return {

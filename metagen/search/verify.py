@@ -2,7 +2,8 @@
 fe-anchored before an answer is given.
 
 The cheap tier (the surrogate's constants through the spring model) proposes; the FE tier
-decides. Each candidate is calibrated at the coarse mesh through the user's cache (a
+decides. Each candidate is calibrated at the default mesh, the level the surrogate is
+fitted on, through the user's cache (a
 design calibrated before costs a file read), several at once on the Dask runner when more
 than one needs computing; the constants are the paper's times FE(design) / FE(paper's
 design) at that mesh, and the spring model re-predicts every target with them. A design
@@ -16,7 +17,9 @@ import time
 from ..design import Design
 from ..errors import MetagenError
 
-LEVEL = "coarse"  # the mesh FE-in-the-loop calibrates at (the surrogate's data's own)
+# the mesh FE-in-the-loop calibrates at: the surrogate's data's own (tests check they agree),
+# so the search's proposals and the check that decides are the same tier's numbers
+LEVEL = "default"
 
 
 def _calibrate(payload: dict) -> dict:
@@ -99,18 +102,22 @@ def verify(entries: list[dict], targets, level: str = LEVEL, scheduler: str | No
 
 
 def convergence() -> dict:
-    """How far the coarse mesh is from converged: a coarse calibration has no coarser level
-    to compare with, so this is the sweep's measure, the default mesh against the coarse on
-    held-out designs (``metagen bench fe-sweep``; median and worst relative change)."""
+    """How far the verification's mesh is from converged: the sweep's measure, the default
+    mesh against the coarse on its fitted designs (``metagen bench fe-sweep --convergence``;
+    median and worst relative change), the default mesh's own error taken as at most that
+    last change."""
     from ..model.surrogate import load
 
-    measured = load().info.get("report", {}).get("coarse_vs_default")
+    report = load().info.get("report", {})
+    measured = report.get("coarse_vs_default")
     if not measured:
         return {"why": "not measured: the shipped sweep has no default-mesh rows"}
+    draw = report.get("coarse_vs_default_draw", "held-out")
     return {
         **measured,
-        "why": "the coarse mesh has no coarser level to compare with: the default mesh "
-        "against the coarse on the sweep's held-out designs (metagen bench fe-sweep)",
+        "draw": draw,
+        "why": "the default mesh's error taken as at most its last change: the default mesh "
+        f"against the coarse on the sweep's {draw} designs (metagen bench fe-sweep)",
     }
 
 
