@@ -241,9 +241,11 @@ def format_sweep(rep: dict, folder) -> str:
 def format_convergence(rep: dict) -> str:
     """The fitted designs' own convergence: the default mesh against the coarse one."""
     left = rep["designs"] - rep["pairs"]
+    held = rep.get("held_out", {})
     lines = [
         f"the fitted designs at the default mesh: {rep['pairs']} of {rep['designs']}"
         + (f" (the other {left}: run it again, it resumes)" if left else "")
+        + (f"; the held-out designs: {held['pairs']} of {held['designs']}" if held else "")
     ]
     for name, m in rep["coarse_vs_default"].items():
         lines.append(

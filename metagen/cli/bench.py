@@ -58,8 +58,9 @@ def bench(
         bool,
         typer.Option(
             "--convergence",
-            help="fe-sweep: the fitted designs of OUT/fe_domain again at the default mesh "
-            "(each point's convergence; resumable), instead of the sweep.",
+            help="fe-sweep: every design of OUT/fe_domain again at the default mesh "
+            "(each point's convergence, and the rows the fit then takes; resumable), "
+            "instead of the sweep.",
             metavar="",
         ),
     ] = False,
