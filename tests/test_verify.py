@@ -101,7 +101,10 @@ def test_the_real_fe_tier_verifies_the_answer():
     """One search through the real FE tier (its mesh, one candidate): whatever it answers
     is what a fresh fe-anchored prediction of its design says."""
     res = search(
-        [value_target("delta_b", "--delta-b", "0.01+-0.004")], _space(), top=1, verify_top=1
+        [value_target("delta_b", "--delta-b", "0.01+-0.004")],
+        _space(layers=2),  # two layers: half the paper's part to mesh, inside the FE data
+        top=1,
+        verify_top=1,
     )
     (e,) = res["designs"]
     assert e["verified"] is True
