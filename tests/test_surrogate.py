@@ -214,7 +214,7 @@ def test_conditioning_on_new_fe_points_moves_the_surrogate_there_only():
 
 def test_every_band_carries_the_meshs_own_error(shipped):
     """The surrogate is fitted on default-mesh ratios and a print is the converged part: the
-    k and k_b bands add the default data's own error, taken as at most its last change (the
+    k and k_b bands add the default data's own error, taken as the size of its last change (the
     root mean square of the fitted designs' anchored change from the coarse mesh; the
     shipped mesh_sd is what those CSVs give). The band without it already holds the
     held-out designs' default-mesh values at the goal's 85 %; with it, more."""

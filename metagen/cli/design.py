@@ -256,7 +256,7 @@ def _convergence_text(conv: dict) -> str:
         return conv.get("why", "convergence not measured")
     n = next(v["designs"] for v in conv.values() if isinstance(v, dict))
     return (
-        "its error at most the default mesh's last change, "
+        "its error taken as the default mesh's last change, "
         + ", ".join(parts).replace("_anchored", " (anchored)")
         + f" from the coarse mesh on {n} {conv.get('draw', 'held-out')} designs"
     )

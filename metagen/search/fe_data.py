@@ -391,14 +391,14 @@ def sweep_and_fit(
     mesh_sd = None
     if fit_level != level:
         # the default data's own error, added to every band (params.constant_rows): taken as
-        # at most its last change, the default mesh against the coarse on the fitted designs
+        # the size of its last change, the default mesh against the coarse on the fitted designs
         anchors = (anchor, fit_anchor)
         sur.info["anchor_coarse"] = anchor
         mesh_sd = sur.info["mesh_sd"] = sf.mesh_term(train, fitted_default, anchors)
         sur.info["mesh_sd_from"] = (
             "the fitted designs' anchored ratios, the default mesh against the coarse: the "
-            "root mean square of their log change (the default mesh's error taken as at "
-            "most its last change)"
+            "root mean square of their log change (the default mesh's error taken as the "
+            "size of its last change)"
         )
     report = {
         "level": fit_level,

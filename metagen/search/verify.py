@@ -104,8 +104,8 @@ def verify(entries: list[dict], targets, level: str = LEVEL, scheduler: str | No
 def convergence() -> dict:
     """How far the verification's mesh is from converged: the sweep's measure, the default
     mesh against the coarse on its fitted designs (``metagen bench fe-sweep --convergence``;
-    median and worst relative change), the default mesh's own error taken as at most that
-    last change."""
+    median and worst relative change), the default mesh's own error taken as the size of
+    that last change."""
     from ..model.surrogate import load
 
     report = load().info.get("report", {})
@@ -116,7 +116,7 @@ def convergence() -> dict:
     return {
         **measured,
         "draw": draw,
-        "why": "the default mesh's error taken as at most its last change: the default mesh "
+        "why": "the default mesh's error taken as the size of its last change: the default mesh "
         f"against the coarse on the sweep's {draw} designs (metagen bench fe-sweep)",
     }
 
