@@ -150,7 +150,8 @@ def _smooth_fe(payload):
 
 def test_the_fit_takes_the_default_rows_once_every_design_has_one(tmp_path, monkeypatch):
     """Without default-mesh rows the surrogate is fitted at the sweep's mesh and has no mesh
-    term; once every design has its default row (``--convergence``) the fit and its
+    term; with some, still there, its bands carrying the coarse data's change; once every
+    design has its default row (``--convergence``) the fit and its
     held-out measures move there, anchored at the default mesh, and the bands add the
     fitted designs' change (here exactly the stand-in's 5 %)."""
     import functools
@@ -169,6 +170,16 @@ def test_the_fit_takes_the_default_rows_once_every_design_has_one(tmp_path, monk
     shipped = json.loads((tmp_path / "surrogate.json").read_text())["info"]
     assert shipped["anchor"]["level"] == "coarse" and "mesh_sd" not in shipped
     fe_data.convergence(tmp_path, engine="serial")
+    # not every design refined yet (the held-out rows missing): still the coarse fit, and
+    # its bands carry the coarse data's error against the default mesh
+    held_default = tmp_path / "holdout-default.csv"
+    kept = held_default.read_bytes()
+    held_default.unlink()
+    partial = fe_data.sweep_and_fit(tmp_path, **kw)
+    info = json.loads((tmp_path / "surrogate.json").read_text())["info"]
+    assert partial["level"] == "coarse" and info["anchor_default"]["level"] == "default"
+    assert info["mesh_sd"]["kb"] == pytest.approx(-math.log(0.95), rel=1e-9)
+    held_default.write_bytes(kept)
     refined = fe_data.sweep_and_fit(tmp_path, **kw)
     assert refined["level"] == "default" and refined["sweep_level"] == "coarse"
     info = json.loads((tmp_path / "surrogate.json").read_text())["info"]

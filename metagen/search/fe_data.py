@@ -388,17 +388,28 @@ def sweep_and_fit(
         fit_anchor = anchor_of(fit_level)
     say(f"fe sweep: the fit ({fit_level} mesh)")
     sur = sf.fit(fit_train, fit_anchor)
-    mesh_sd = None
-    if fit_level != level:
-        # the default data's own error, added to every band (params.constant_rows): taken as
-        # the size of its last change, the default mesh against the coarse on the fitted designs
-        anchors = (anchor, fit_anchor)
-        sur.info["anchor_coarse"] = anchor
-        mesh_sd = sur.info["mesh_sd"] = sf.mesh_term(train, fitted_default, anchors)
+    # the mesh's own error, added to every band (params.constant_rows): the anchored ratios'
+    # change from the coarse to the default mesh (the fitted designs', else the held-out
+    # ones'); for a default-mesh fit the size taken for the default data's own error, for a
+    # coarse fit the coarse data's error against the default mesh
+    mesh_sd, draw = None, "fitted" if fitted_default else "held-out"
+    pairs = (train, fitted_default) if fitted_default else (held, refined["held"])
+    if pairs[1]:
+        refit = fit_level == "default"
+        anchors = (anchor, fit_anchor if refit else anchor_of("default"))
+        if refit:
+            sur.info["anchor_coarse"] = anchors[0]
+        else:
+            sur.info["anchor_default"] = anchors[1]
+        mesh_sd = sur.info["mesh_sd"] = sf.mesh_term(*pairs, anchors)
+        what = (
+            "the default mesh's error taken as the size of its last change"
+            if refit
+            else "the coarse data's error against the default mesh"
+        )
         sur.info["mesh_sd_from"] = (
-            "the fitted designs' anchored ratios, the default mesh against the coarse: the "
-            "root mean square of their log change (the default mesh's error taken as the "
-            "size of its last change)"
+            f"the {draw} designs' anchored ratios, the default mesh against the coarse: the "
+            f"root mean square of their log change ({what})"
         )
     report = {
         "level": fit_level,
@@ -422,10 +433,12 @@ def sweep_and_fit(
     }
     if mesh_sd is not None:
         report["mesh_sd"] = mesh_sd
-        report["coarse_vs_default"] = sf.mesh_change(train, fitted_default, anchors)
-        report["coarse_vs_default_draw"] = "fitted"
-        report["coarse_vs_default_held_out"] = sf.mesh_change(held, refined["held"], anchors)
-        report["mesh_spread"] = sf.mesh_spread(train, fitted_default, anchors, mesh_sd)
+        report["coarse_vs_default"] = sf.mesh_change(*pairs, anchors)
+        report["coarse_vs_default_draw"] = draw
+        report["mesh_spread"] = sf.mesh_spread(*pairs, anchors, mesh_sd)
+        if refined["held"]:
+            report["coarse_vs_default_held_out"] = sf.mesh_change(held, refined["held"], anchors)
+    if fit_level != level:
         # the same fit against the held-out designs' coarse values: what a coarse
         # calibration would find
         report["held_out_coarse"] = sf.measure(sur, held, anchor)

@@ -288,9 +288,9 @@ def _anchored_logs(coarse, default, anchors) -> dict:
 def mesh_term(coarse: Sequence[dict], default: Sequence[dict], anchors: tuple[dict, dict]) -> dict:
     """The mesh's own error as a log sd, for each fitted constant: the root mean square of
     ln(anchored ratio at the default mesh / at the coarse mesh) over the designs with both:
-    the coarse data's error against the default mesh, and the bound taken for the default
-    data's own (its error taken as the size of its last change; a print is the converged
-    part).
+    the coarse data's error against the default mesh, and the estimate taken for the
+    default data's own (its error taken as the size of its last change; a print is the
+    converged part).
     One number a constant, not a per-design one (the fitted designs' pairs show no trend
     with the hinge: :func:`mesh_spread`)."""
     return {
