@@ -405,16 +405,26 @@ class Body:
     amplitude_mm: float
     congruence: Congruence | None = None  # T^T K T's map, one for every problem of the body
 
-    def problem(self, free_rotation: bool = False) -> Problem:
+    def congruence_map(self, build: bool = False) -> Congruence:
+        """T^T K T's map, made on first use and shared by every problem of the body and by
+        the bodies made from its wedge (the same ties and plates, so the same T). Its map is
+        built at the first tangent it turns (about 1 s on a one-layer wedge), or here with
+        ``build`` (the tangent at rest has every tangent's pattern): before a fork, so that
+        the forked process inherits it rather than building its own."""
         if self.congruence is None:
             self.congruence = Congruence(self.T)
+        if build:
+            self.congruence(self.hyper.tangent(np.zeros(self.X.size)))
+        return self.congruence
+
+    def problem(self, free_rotation: bool = False) -> Problem:
         return Problem(
             self.hyper,
             self.T,
             self.plates,
             self.wedge.top,
             free_rotation,
-            _congruence=self.congruence,
+            _congruence=self.congruence_map(),
         )
 
 
@@ -456,6 +466,7 @@ def free_seed(b: Body) -> tuple[Body, dict]:
 
     d, w = b.design, b.wedge
     perfect = body(d, replace(b.settings, imperfection=0.0), w)
+    perfect.congruence = b.congruence_map()  # the same T: the same map
     pr = perfect.problem(True)
     at = FREE_SEED_AT * w.delta_b_linear
     try:

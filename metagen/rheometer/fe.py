@@ -477,6 +477,7 @@ def run(
     # every step past the onset a hard one) needs neither, so on two cores it runs beside
     # them in a forked process (:class:`_Beside`), else after them
     if needs["free"] and needs["clamped"] and cores() >= 2:
+        b.congruence_map(build=True)  # built once, here: the forked process inherits it
         beside = _Beside(free_compression, free_path)
     try:
         with mkl_threads(1) if beside is not None else contextlib.nullcontext():
