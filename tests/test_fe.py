@@ -222,8 +222,8 @@ def test_mesher_failure_is_an_error_with_a_reason(monkeypatch):
         raise MeshingError("gmsh could not mesh it: Invalid boundary mesh (overlapping)")
 
     monkeypatch.setattr(fe_geometry, "_generate", fail)
-    with pytest.raises(MeshingError, match="could not mesh"):
-        analyze(Design(), size=CI_SIZE)
+    with pytest.raises(MeshingError, match="could not mesh"):  # each attempt builds the solid
+        analyze(Design(layers=1), size=CI_SIZE)
 
 
 def test_a_failing_3d_mesher_falls_back_to_the_next_algorithm(monkeypatch):

@@ -139,13 +139,18 @@ def test_predict_says_which_tier_gave_its_constants(monkeypatch):
 
 def test_calibrate_reports_the_stable_keys_and_caches(tmp_path, monkeypatch):
     monkeypatch.setenv("METAGEN_CACHE", str(tmp_path))
-    args = ["calibrate", "--layers", "1", "--mesh", "coarse", "--json"]
+    # the default level: both meshes for real (side by side on two cores), and the change
+    # between them as the convergence
+    args = ["calibrate", "--layers", "1", "--mesh", "default", "--json"]
     first = runner.invoke(app, args)
     assert first.exit_code == 0, first.output
     out = json.loads(first.output)
     assert set(out["constants"]) == {"k_N_per_m", "kb_N_m", "alpha_rad", "arm_radius_mm"}
     for key in ("Yeff_over_Y", "Gs0_over_Y", "delta_b_fe", "convergence", "seconds"):
         assert key in out
+    conv = out["convergence"]
+    assert {"k_N_per_m", "kb_N_m", "delta_b"} <= set(conv)
+    assert all(0.0 < abs(conv[q]) < 0.2 for q in ("k_N_per_m", "kb_N_m", "delta_b"))
     assert {"elements", "dofs", "size_mm"} <= set(out["mesh"]) and out["mesh"]["dofs"] > 1000
     assert out["cached"] is False and 0.05 < out["Yeff_over_Y"] < 0.2
     sv = out["sensitivity"]  # a thinner hinge buckles sooner
@@ -156,9 +161,9 @@ def test_calibrate_reports_the_stable_keys_and_caches(tmp_path, monkeypatch):
     again = json.loads(runner.invoke(app, args + ["--no-sensitivity"]).output)
     assert again["cached"] is True and again["constants"] == out["constants"]
     # the index now knows the design: a cached-only lookup finds it
-    found, cached = tiers.fe_calibration(Design(layers=1), "coarse", cached_only=True)
+    found, cached = tiers.fe_calibration(Design(layers=1), "default", cached_only=True)
     assert cached and found.constants == out["constants"]
-    assert tiers.fe_calibration(Design(layers=2), "coarse", cached_only=True) is None
+    assert tiers.fe_calibration(Design(layers=2), "default", cached_only=True) is None
 
 
 def test_a_cached_lookup_of_an_uncalibrated_design_imports_no_fe(tmp_path):

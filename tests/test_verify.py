@@ -97,9 +97,12 @@ def test_unverified_answers_say_so_and_never_leave_the_fe_data():
     assert "UNVERIFIED" in out.output
 
 
-def test_the_real_fe_tier_verifies_the_answer():
-    """One search through the real FE tier (its mesh, one candidate): whatever it answers
-    is what a fresh fe-anchored prediction of its design says."""
+def test_the_real_fe_tier_verifies_the_answer(monkeypatch):
+    """One search through the real FE tier (meshed, solved, one candidate): whatever it
+    answers is what a fresh fe-anchored prediction of its design says. At the coarse mesh:
+    the level is a name passed down one path, and the default level's two meshes (the
+    anchor's alone 16 s of CPU here) are run for real by test_tiers' calibration."""
+    monkeypatch.setattr(fe_verify, "LEVEL", "coarse")
     res = search(
         [value_target("delta_b", "--delta-b", "0.01+-0.004")],
         _space(layers=2),  # two layers: half the paper's part to mesh, inside the FE data

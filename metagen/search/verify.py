@@ -34,13 +34,15 @@ def _calibrate(payload: dict) -> dict:
     return {"error": None}
 
 
-def calibrate_all(designs: list[Design], level: str = LEVEL, scheduler: str | None = None):
-    """Calibrate every design not yet in the cache (in parallel where more than one needs
-    it, or where a scheduler is given). Returns {index: the error text} of the failures;
-    ``calibrate_all.computed`` holds the indices calibrated now (not read from the cache)."""
+def calibrate_all(designs: list[Design], level: str | None = None, scheduler: str | None = None):
+    """Calibrate every design not yet in the cache at ``level`` (:data:`LEVEL` when None;
+    in parallel where more than one needs it, or where a scheduler is given). Returns
+    {index: the error text} of the failures; ``calibrate_all.computed`` holds the indices
+    calibrated now (not read from the cache)."""
     from ..calibration import fe_calibration
     from ..fe.forked import cores
 
+    level = LEVEL if level is None else level
     todo = [i for i, d in enumerate(designs) if fe_calibration(d, level, cached_only=True) is None]
     payloads = [{"design": designs[i].to_dict(), "level": level} for i in todo]
     calibrate_all.computed = set(todo)
@@ -56,13 +58,14 @@ def calibrate_all(designs: list[Design], level: str = LEVEL, scheduler: str | No
     return {i: r["error"] for i, r in zip(todo, results, strict=True) if r["error"]}
 
 
-def verify(entries: list[dict], targets, level: str = LEVEL, scheduler: str | None = None):
-    """Each entry's ``verified`` record (in place): the fe-anchored prediction and margins,
-    whether it meets every target, and the calibration's summary; or why FE could not
-    verify it. Returns the seconds spent."""
+def verify(entries: list[dict], targets, level: str | None = None, scheduler: str | None = None):
+    """Each entry's ``verified`` record (in place): the fe-anchored prediction and margins at
+    ``level`` (:data:`LEVEL` when None), whether it meets every target, and the
+    calibration's summary; or why FE could not verify it. Returns the seconds spent."""
     from ..calibration import params_for
     from .inverse import forward
 
+    level = LEVEL if level is None else level
     t0 = time.perf_counter()
     designs = [Design(**e["design"]) for e in entries]
     failed = calibrate_all(designs + [Design()], level, scheduler)
@@ -121,15 +124,17 @@ def convergence() -> dict:
     }
 
 
-def fe_points(designs: list[Design], level: str = LEVEL) -> list[tuple]:
+def fe_points(designs: list[Design], level: str | None = None) -> list[tuple]:
     """(surrogate inputs, {constant: log-ratio to the paper's design}) of each design's
-    cached calibration at ``level``: the data :func:`metagen.model.surrogate.conditioned`
-    takes. Designs without a cached calibration are left out."""
+    cached calibration at ``level`` (:data:`LEVEL` when None): the data
+    :func:`metagen.model.surrogate.conditioned` takes. Designs without a cached calibration
+    are left out."""
     import math
 
     from ..calibration import fe_calibration
     from ..model.params import surrogate_inputs
 
+    level = LEVEL if level is None else level
     ref = fe_calibration(Design(), level, cached_only=True)
     if ref is None:
         return []
