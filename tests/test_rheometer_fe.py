@@ -150,8 +150,26 @@ def _no_nan(token):
     raise AssertionError(f"{token} in the JSON")
 
 
-def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeypatch):
+def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeypatch, both_domains):
+    import metagen.fe.rheometer as FR  # where body() finds wedge()
+
     monkeypatch.setenv("METAGEN_CACHE", str(tmp_path / "cache"))
+    # the one-layer wedge the run meshes and analyses (4 s) is the fixture's, built once a
+    # run by the same function (test_the_sector_pairs_... checks it)
+    shared_wedge, real_wedge, used = both_domains["wedge"].wedge, FR.wedge, []
+
+    def wedge(design, settings):
+        if (design, settings.level, settings.domain, settings.material) == (
+            ONE,
+            SHORT.level,
+            "wedge",
+            SHORT.material,
+        ):
+            used.append(design)
+            return shared_wedge
+        return real_wedge(design, settings)
+
+    monkeypatch.setattr(FR, "wedge", wedge)
     args = [
         "test",
         "--tier",
@@ -173,6 +191,7 @@ def test_a_short_run_through_the_cli_writes_what_its_json_says(tmp_path, monkeyp
     # a subset first: the clamped compression and its torsion, no torque-free compression
     res = runner.invoke(app, [*args, "--experiments", "torsion,clamped"])
     assert res.exit_code == 0, res.output
+    assert used  # the shared wedge, not a second one
     sub = json.loads(res.output, parse_constant=_no_nan)
     assert sub["experiments"] == ["clamped", "torsion"]
     assert sub["compression"]["delta"] == [] and "not asked for" in sub["compression"]["stopped"]
