@@ -119,6 +119,27 @@ def test_the_real_fe_tier_verifies_the_answer(monkeypatch):
     assert met == e["meets_targets"] == res["reachable"]
 
 
+def test_a_design_asked_for_twice_is_calibrated_once(monkeypatch):
+    """The anchor among the candidates (the search returned the paper's design): one
+    calibration, both counted as computed now, its failure reported for both."""
+    seen = []
+
+    def fake(payload):
+        seen.append(payload["design"])
+        return {"error": "gmsh could not mesh it" if payload["design"]["layers"] == 3 else None}
+
+    import metagen.fe.forked as forked
+
+    monkeypatch.setattr(fe_verify, "_calibrate", fake)
+    monkeypatch.setattr(forked, "cores", lambda: 1)  # here, in order (the stand-in is here)
+    monkeypatch.setattr(calibration, "fe_calibration", lambda *a, **k: None)  # nothing cached
+    paper, three = Design(), Design(layers=3)
+    failed = fe_verify.calibrate_all([paper, three, paper, three], "coarse")
+    assert seen == [paper.to_dict(), three.to_dict()]
+    assert fe_verify.calibrate_all.computed == {0, 1, 2, 3}
+    assert failed == {1: "gmsh could not mesh it", 3: "gmsh could not mesh it"}
+
+
 def res_targets(res):
     return [
         value_target(t["kind"], "--delta-b", f"{t['value']}+-{t['tol']}") for t in res["targets"]

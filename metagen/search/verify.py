@@ -44,18 +44,23 @@ def calibrate_all(designs: list[Design], level: str | None = None, scheduler: st
 
     level = LEVEL if level is None else level
     todo = [i for i, d in enumerate(designs) if fe_calibration(d, level, cached_only=True) is None]
-    payloads = [{"design": designs[i].to_dict(), "level": level} for i in todo]
     calibrate_all.computed = set(todo)
-    if not todo:
+    # a design asked for twice (a candidate that is the paper's design, the anchor) is
+    # calibrated once: two workers on one design would write one cache entry twice
+    first: dict[Design, int] = {}
+    unique = [i for i in todo if first.setdefault(designs[i], i) == i]
+    payloads = [{"design": designs[i].to_dict(), "level": level} for i in unique]
+    if not unique:
         return {}
-    if (len(todo) == 1 or cores() < 2) and scheduler is None:
+    if (len(unique) == 1 or cores() < 2) and scheduler is None:
         results = [_calibrate(p) for p in payloads]
     else:
         from ..io.sweep import cluster
 
-        with cluster(scheduler, n_tasks=len(todo)) as client:
+        with cluster(scheduler, n_tasks=len(unique)) as client:
             results = client.gather(client.map(_calibrate, payloads, pure=False))
-    return {i: r["error"] for i, r in zip(todo, results, strict=True) if r["error"]}
+    error = {i: r["error"] for i, r in zip(unique, results, strict=True)}
+    return {i: error[first[designs[i]]] for i in todo if error[first[designs[i]]]}
 
 
 def verify(entries: list[dict], targets, level: str | None = None, scheduler: str | None = None):
