@@ -439,6 +439,7 @@ def test_the_torque_free_compression_is_seeded_with_its_own_softest_mode(small_b
     assert "softest torque-free mode" in info["mode"]
     assert info["eigenvalue"] < info["next_eigenvalue"]
     assert bf.amplitude_mm == b.amplitude_mm and bf is not b
+    assert bf.congruence is b.congruence is not None  # one T^T K T map for every body of it
     m, c = bf.wedge.mode, b.wedge.mode
     assert np.abs(m).max() == pytest.approx(1.0)
     assert abs(np.sum(m * c)) / (np.linalg.norm(m) * np.linalg.norm(c)) < 0.99
