@@ -317,3 +317,29 @@ def test_the_fe_chart_draws_levels_without_a_warning():
         warnings.simplefilter("error")
         png = plots.fe_tradeoff_png(rows, "default")
     assert Image.open(io.BytesIO(png)).size[0] > 500
+
+
+def test_the_nonlinear_bench_chart_draws_its_tiers_without_pyplot(monkeypatch):
+    """`metagen bench fe-nonlinear`'s chart: the tiers that have a time and a factor are
+    drawn, one that has none is left out, and matplotlib's global state is left alone (no
+    pyplot, no backend switched: it once called matplotlib.use("Agg"))."""
+    import sys
+
+    import matplotlib
+
+    from metagen.bench.fe_nonlinear import chart_png
+
+    def use(*_a, **_k):
+        raise AssertionError("the chart switched matplotlib's backend")
+
+    monkeypatch.setattr(matplotlib, "use", use)
+    monkeypatch.setitem(sys.modules, "matplotlib.pyplot", None)  # importing it now fails
+    rows = [
+        {"tier": "spring model", "seconds": 0.3, "median_factor": 3.1},
+        {"tier": "nonlinear FE and its torsions", "seconds": 700.0, "median_factor": 1.3},
+        {"tier": "not run", "seconds": None, "median_factor": None},
+    ]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        png = chart_png({"rows": rows})
+    assert Image.open(io.BytesIO(png)).size[0] > 500

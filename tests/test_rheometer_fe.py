@@ -453,10 +453,22 @@ def test_the_torque_free_compression_is_seeded_with_its_own_softest_mode(small_b
 
 
 @pytest.mark.parametrize("ran", [("free",), ("clamped",), ()])
-def test_the_charts_draw_any_subset_of_the_experiments(ran):
+def test_the_charts_draw_any_subset_of_the_experiments(ran, monkeypatch):
     """`--experiments free` alone crashed in the chart of the rings (no clamped records):
-    each compression that was not run is drawn empty with its reason, never an error."""
+    each compression that was not run is drawn empty with its reason, never an error. The
+    charts leave matplotlib's global state alone: no pyplot, no backend switched (a caller's
+    notebook keeps its own; they once called matplotlib.use("Agg"))."""
+    import sys
+
+    import matplotlib
+
     from metagen.io.rheometer_fe import charts
+
+    def use(*_a, **_k):
+        raise AssertionError("the charts switched matplotlib's backend")
+
+    monkeypatch.setattr(matplotlib, "use", use)
+    monkeypatch.setitem(sys.modules, "matplotlib.pyplot", None)  # importing it now fails
 
     d = [0.0, 0.01, 0.02]
     why = "not run: not asked for (--experiments)"
@@ -478,6 +490,33 @@ def test_the_charts_draw_any_subset_of_the_experiments(ran):
     pngs = charts(data)
     assert set(pngs) == {"fe_compression", "fe_compression_clamped", "fe_torsion"}
     assert all(p.startswith(b"\x89PNG") for p in pngs.values())
+
+
+@pytest.mark.parametrize(
+    "values, scale",
+    [
+        ([-0.06, 0.0015, 0.0009, 0.00015], "symlog"),  # the paper's design, coarse: G_n
+        ([-0.06, None, float("nan"), 0.0, 0.0015], "symlog"),  # gaps and a zero are skipped
+        ([0.001, 0.002, -0.0015], "linear"),  # within SPREAD: a linear axis shows them
+        ([0.0, None], "linear"),
+        ([], "linear"),
+    ],
+)
+def test_the_g_n_panel_goes_symmetric_log_only_where_a_linear_axis_flattens_it(values, scale):
+    """Before the onset G_n is 40-400x its values past it: on a linear axis the buckled
+    regime's G_n, and its sign (the result), lay flat on zero."""
+    from matplotlib.figure import Figure
+
+    from metagen.io.rheometer_fe import _spread_scale
+
+    ax = Figure().subplots()
+    label = _spread_scale(ax, values, "G_n / Y")
+    assert ax.get_yscale() == scale
+    assert label.startswith("G_n / Y") and (("symmetric log" in label) == (scale == "symlog"))
+    if scale == "symlog":  # the linear part: the decade below the smallest magnitude
+        small = min(abs(v) for v in values if v and np.isfinite(v))
+        lin = ax.yaxis.get_transform().linthresh
+        assert lin <= small < 10 * lin and np.log10(lin) == pytest.approx(round(np.log10(lin)))
 
 
 def _turning_back(d):

@@ -169,12 +169,10 @@ def format_fe_nonlinear(res: dict) -> str:
 def chart_png(res: dict) -> bytes:
     import io
 
-    import matplotlib
+    from matplotlib.figure import Figure  # not pyplot: no backend switched under a caller
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig = Figure(figsize=(7, 4))
+    ax = fig.subplots()
     shown = [
         r
         for r in res["rows"]
@@ -204,5 +202,4 @@ def chart_png(res: dict) -> bytes:
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
-    plt.close(fig)
     return buf.getvalue()

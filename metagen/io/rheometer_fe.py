@@ -8,6 +8,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -80,16 +81,31 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def charts(data: dict) -> dict[str, bytes]:
-    import matplotlib
+def _spread_scale(ax, values, label: str) -> str:
+    """A symmetric log scale where the values' magnitudes span more than SPREAD: G_n before
+    the onset is 40-400x its values past it, which a linear axis draws flat on zero, and
+    its sign there is the result. Returns the axis label (saying so)."""
+    v = np.abs([float(x) for x in values if x is not None and np.isfinite(x) and x != 0.0])
+    if v.size < 2 or v.max() <= SPREAD * v.min():
+        return label
+    lin = 10.0 ** math.floor(math.log10(float(v.min())))  # a decade: its ticks stay apart
+    ax.set_yscale("symlog", linthresh=lin, linscale=1.0)
+    return f"{label}\n(symmetric log: linear within +-{lin:.0e})"
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+SPREAD = 20.0
+
+
+def charts(data: dict) -> dict[str, bytes]:
+    # the object API, not pyplot: no global backend switched under a caller (a notebook
+    # keeps its own), and no figure manager to close
+    from matplotlib.figure import Figure
 
     sp = data.get("spring_model")
     out = {}
     c, cc = data["compression"], data["compression_clamped"]
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    fig = Figure(figsize=(10, 4))
+    ax = fig.subplots(1, 2)
     ax[0].plot(c["delta"], c["stress_over_Y"], "o-", ms=3, label="FE, plates free to turn")
     ax[0].plot(cc["delta"], cc["stress_over_Y"], "s-", ms=2, label="FE, plates clamped")
     ax[1].plot(c["delta"], np.abs(c["twist_rad"]), "o-", ms=3, label="FE |twist|")
@@ -109,8 +125,8 @@ def charts(data: dict) -> dict[str, bytes]:
     )
     fig.tight_layout()
     out["fe_compression"] = _png(fig)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(5, 4))
+    fig = Figure(figsize=(5, 4))
+    ax = fig.subplots()
     rings = cc["ring_rotation_rad"]
     for j in range(len(rings[0]) if rings else 0):
         ax.plot(cc["delta"], [r[j] for r in rings], label=f"ring {j}")
@@ -123,8 +139,8 @@ def charts(data: dict) -> dict[str, bytes]:
         ax.set_title(f"clamped compression: {cc['stopped']}", fontsize=9)
     fig.tight_layout()
     out["fe_compression_clamped"] = _png(fig)
-    plt.close(fig)
-    fig, ax = plt.subplots(1, 2, figsize=(10, 4))
+    fig = Figure(figsize=(10, 4))
+    ax = fig.subplots(1, 2)
     t = data["torsion"]
     d = [x["delta"] for x in t]
     ax[0].plot(d, [x["G_n_over_Y"] for x in t], "o-", label="FE")
@@ -132,7 +148,8 @@ def charts(data: dict) -> dict[str, bytes]:
     if sp:
         ax[0].plot(sp["torsion_delta"], sp["G_n_over_Y"], "k--", marker="x", label="spring model")
         ax[1].plot(sp["torsion_delta"], sp["G_s_over_Y"], "k--", marker="x", label="spring model")
-    for a, yl in zip(ax, ("G_n / Y", "G_s / Y"), strict=True):
+    gn = [x["G_n_over_Y"] for x in t] + (list(sp["G_n_over_Y"]) if sp else [])
+    for a, yl in zip(ax, (_spread_scale(ax[0], gn, "G_n / Y"), "G_s / Y"), strict=True):
         a.axhline(0, color="0.7", lw=0.6)
         a.set_xlabel("pre-compression delta")
         a.set_ylabel(yl)
@@ -140,7 +157,6 @@ def charts(data: dict) -> dict[str, bytes]:
     fig.suptitle("torsion at a fixed gap, from the clamped pre-compression", fontsize=9)
     fig.tight_layout()
     out["fe_torsion"] = _png(fig)
-    plt.close(fig)
     return out
 
 
