@@ -282,6 +282,12 @@ def _charts(data: dict, workers: int) -> dict[str, bytes]:
         except ValueError:  # no fork on this platform: draw them here
             ctx = None
         if ctx is not None:
+            # matplotlib imported once here, before the fork, not once in each worker: the
+            # same wall time (a worker waited for its own import), one import's CPU less
+            # (`metagen test`, five runs each: user 2.01 s median against 2.22 s)
+            import matplotlib.backends.backend_agg  # noqa: F401
+            import matplotlib.figure  # noqa: F401
+
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
                 futures = {n: pool.submit(_draw, n, data[n]) for n in EXPERIMENTS}
                 return {n: f.result() for n, f in futures.items()}
