@@ -343,3 +343,22 @@ def test_the_nonlinear_bench_chart_draws_its_tiers_without_pyplot(monkeypatch):
         warnings.simplefilter("error")
         png = chart_png({"rows": rows})
     assert Image.open(io.BytesIO(png)).size[0] > 500
+
+
+def test_the_nonlinear_bench_table_gives_a_fast_tier_its_time_not_zero():
+    """The spring model's rows take 0.02-0.05 s: printed to one decimal they read "0.0", a
+    time that was never measured."""
+    from metagen.bench.fe_nonlinear import EXPERIMENT, format_fe_nonlinear
+
+    nums = dict.fromkeys(EXPERIMENT, 0.1)
+    rows = [
+        {"tier": "spring model (mapped)", "seconds": 0.0176, **nums},
+        {"tier": "nonlinear FE (coarse)", "seconds": 674.86, **nums},
+        {"tier": "nonlinear FE (default)", "seconds": None, "note": "not run"},
+    ]
+    for r in rows[:2]:
+        r["median_factor"] = r["worst_factor"] = 1.5
+    lines = format_fe_nonlinear({"rows": rows}).splitlines()
+    assert lines[2].startswith("spring model (mapped) | 0.0176 |")
+    assert lines[3].startswith("nonlinear FE (coarse) | 675 |")
+    assert lines[4] == "nonlinear FE (default) | not run"

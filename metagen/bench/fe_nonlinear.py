@@ -157,7 +157,8 @@ def format_fe_nonlinear(res: dict) -> str:
         med, worst = r["median_factor"], r["worst_factor"]
         lines.append(
             f"{r['tier']} | "
-            + (f"{r['seconds']:.1f}" if r["seconds"] is not None else r.get("note") or "?")
+            # 3 significant figures: the spring model's 0.02-0.05 s is not "0.0"
+            + (f"{r['seconds']:.3g}" if r["seconds"] is not None else r.get("note") or "?")
             + " | "
             + " | ".join(vals)
             + f" | {'none' if med is None else f'{med:.2f}'}"

@@ -81,6 +81,9 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
+SPREAD = 20.0  # magnitudes spanning more than this get a symmetric log axis
+
+
 def _spread_scale(ax, values, label: str) -> str:
     """A symmetric log scale where the values' magnitudes span more than SPREAD: G_n before
     the onset is 40-400x its values past it, which a linear axis draws flat on zero, and
@@ -91,9 +94,6 @@ def _spread_scale(ax, values, label: str) -> str:
     lin = 10.0 ** math.floor(math.log10(float(v.min())))  # a decade: its ticks stay apart
     ax.set_yscale("symlog", linthresh=lin, linscale=1.0)
     return f"{label}\n(symmetric log: linear within +-{lin:.0e})"
-
-
-SPREAD = 20.0
 
 
 def charts(data: dict) -> dict[str, bytes]:
