@@ -320,9 +320,9 @@ def test_the_fe_chart_draws_levels_without_a_warning():
 
 
 def test_the_nonlinear_bench_chart_draws_its_tiers_without_pyplot(monkeypatch):
-    """`metagen bench fe-nonlinear`'s chart: the tiers that have a time and a factor are
-    drawn, one that has none is left out, and matplotlib's global state is left alone (no
-    pyplot, no backend switched: it once called matplotlib.use("Agg"))."""
+    """`metagen bench fe-nonlinear`'s chart draws, a tier without a time among them (a run
+    not on file), and leaves matplotlib's global state alone (no pyplot, no backend
+    switched: it once called matplotlib.use("Agg"))."""
     import sys
 
     import matplotlib
