@@ -3,6 +3,9 @@ Poynting effect of a bulk tube (Rivlin), the elastica past buckling, the solver'
 tracking."""
 
 import math
+import os
+import subprocess
+import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -354,6 +357,49 @@ def test_mkl_threads_holds_the_calling_thread_to_its_count_and_gives_the_old_one
         assert np.linalg.norm(A @ x - b) < 1e-12 * np.linalg.norm(b)
     finally:
         lib.MKL_Set_Num_Threads(before)
+
+
+_THREADS_CHANGE = """
+import numpy as np, scipy.sparse as sp
+from metagen.fe.factor import Patterns, factor, mkl_threads_here
+m = 15  # a 3D Laplacian, shifted to be indefinite: PARDISO parallelises its analysis
+D = sp.diags([-np.ones(m - 1), 2 * np.ones(m), -np.ones(m - 1)], [-1, 0, 1])
+I = sp.identity(m)
+A = (sp.kron(sp.kron(D, I), I) + sp.kron(sp.kron(I, D), I) + sp.kron(sp.kron(I, I), D)
+     - 0.3 * sp.identity(m**3)).tocsr()
+b = np.ones(m**3)
+patterns = Patterns()
+first = factor(A, patterns)
+shared = patterns.analysis(sp.triu(A, format="csr"))
+# down, back up (0: the process's two), the same two again, down: a new count, a new analysis
+for n, new in ((1, True), (0, True), (2, False), (1, True)):
+    mkl_threads_here(n)
+    f = factor(A, patterns)
+    assert (patterns.analysis(sp.triu(A, format="csr")) is not shared) == new
+    shared = patterns.analysis(sp.triu(A, format="csr"))
+    for g in (f, first):  # a factor made at another count still solves
+        assert np.linalg.norm(A @ g.solve(b) - b) < 1e-9 * np.linalg.norm(b)
+    assert f.negative == first.negative > 0
+print("ok")
+"""
+
+
+def test_a_thread_count_changed_mid_path_gets_its_own_analysis():
+    """A path run beside another process factors on one MKL thread and, once alone, on two;
+    PARDISO's analysis fixes the count it runs on, and factoring on fewer threads than it
+    was made for killed the process (a segmentation fault, on this very script before the
+    analysis was keyed by the count). Run in a child process so such a crash is a failure
+    and not a lost worker."""
+    pytest.importorskip("pypardiso")
+    env = {**os.environ, "MKL_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
+    res = subprocess.run(
+        [sys.executable, "-c", _THREADS_CHANGE],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert res.returncode == 0 and res.stdout.strip() == "ok", (res.returncode, res.stderr[-2000:])
 
 
 def test_factors_sharing_one_analysis_each_solve_their_own_matrix_and_count_its_inertia():
