@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import scipy.sparse as sp
@@ -223,6 +224,8 @@ class Problem:
     )
     _congruence: Congruence | None = field(default=None, repr=False)
     _patterns: Patterns = field(default_factory=Patterns, repr=False)
+    _forces: list = field(default_factory=list, repr=False)  # (u, force) pairs, newest first
+    REMEMBERED: ClassVar[int] = 4  # the arc predictor's three candidates and one more
     trace: list | None = None  # where given, every iteration's (dz, residual, fresh, step)
 
     @property
@@ -286,7 +289,7 @@ class Problem:
         best, fruitless = math.inf, 0
         for it in range(1, max_iter + 1):
             u = self.displacement(q, dz, theta)
-            f = h.force(u)
+            f = self._force(u)
             r = T.T @ f
             fz, tq = self.reactions(f)
             if self.free_rotation:
@@ -376,7 +379,7 @@ class Problem:
         best, fruitless = math.inf, 0
         for it in range(1, max_iter + 1):
             u = self.displacement(q, dz, theta)
-            f = h.force(u)
+            f = self._force(u)
             t1 = self.plates.motion(dz, theta, 1)
             R = np.append(T.T @ f, t1 @ f)
             fz, tq = self.reactions(f)
@@ -536,13 +539,27 @@ class Problem:
         """The residual's norm at (q, theta), inf where an element turns inside out."""
         u = self.displacement(q, dz, theta)
         try:
-            f = self.hyper.force(u)
+            f = self._force(u)
         except FESolveError:
             return math.inf
         r = self.T.T @ f
         if self.free_rotation:
             r = np.append(r, self.plates.motion(dz, theta, 1) @ f)
         return float(np.linalg.norm(r))
+
+    def _force(self, u: np.ndarray) -> np.ndarray:
+        """The internal force at u, remembered for the last few u: a corrector's line search
+        and a predictor's candidates evaluate the point the next iteration starts from, which
+        then needs its force again (on the paper's coarse torque-free path, 5.2 force
+        assemblies a factorisation before, 3.9 after). Read-only: the array is shared with
+        later calls at the same u."""
+        for v, f in self._forces:
+            if np.array_equal(v, u):
+                return f
+        f = self.hyper.force(u)
+        f.flags.writeable = False
+        self._forces = [(u.copy(), f), *self._forces[: self.REMEMBERED - 1]]
+        return f
 
     def _controls(self, dz: float, theta: float) -> np.ndarray:
         """The plates' prescribed controls: dz, and theta where it is not an unknown."""
