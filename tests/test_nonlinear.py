@@ -469,3 +469,122 @@ def test_a_failed_step_is_handed_on_where_the_caller_asks_and_cut_where_not():
     # without the hand-off the step is cut until the path gives up, each try recorded
     with pytest.raises(FESolveError, match="the path stopped at 0.2"):
         follow(None, [1.0], state_at, _point(0.0), first=0.1, largest=0.1)
+
+
+class _FakePath:
+    """A torque-free path for the rheometer's past-the-onset loop (fe.rheometer._arc): an arc
+    step moves the gap by half its length and the twist by its length; strain control at a
+    fixed gap converges where ``strain_ok`` says (else it fails as Newton would)."""
+
+    def __init__(self, strain_ok):
+        self.strain_ok, self.calls = strain_ok, []
+
+    @staticmethod
+    def state(dz, theta, before=None):
+        return SimpleNamespace(
+            dz=dz,
+            theta=theta,
+            refreshes=1,
+            iterations=3,
+            residual=1e-7,
+            negative_eigenvalues=0,
+            passed_negative=0,
+            before=before,
+            control=0.0,
+            drop_tangent=lambda: None,
+        )
+
+    def solve_arc(self, prev, before, ds, w):
+        self.calls.append("arc")
+        return self.state(prev.dz + 0.5 * ds, prev.theta + ds / w, prev)
+
+    def solve(self, dz, theta, prev, patience=None, watch_iterates=True):
+        assert not watch_iterates  # past the onset the iterates' inertia is not the path's
+        self.calls.append("strain")
+        if not self.strain_ok(dz):
+            err = FESolveError(f"Newton did not converge at dz = {dz}")
+            err.residual, err.iterations = 1e-3, 9
+            raise err
+        return self.state(dz, prev.theta + 0.1, prev)
+
+
+def _past_onset(path, delta_max=1.0, largest=0.1):
+    from metagen.fe.rheometer import _arc
+
+    before = path.state(0.0, 0.0)
+    prev = path.state(0.01, 0.02, before)
+    steps, seen = [], []
+    s = SimpleNamespace(delta_max=delta_max, largest_step=largest)
+    _arc(path, before, prev, 1.0, 1.0, s, steps, lambda d, st: seen.append(d), lambda: False)
+    return steps, seen
+
+
+def test_past_the_onset_strain_control_takes_the_path_back_where_it_converges():
+    """After an easy arc step the next is tried at a fixed gap; where that converges, strain
+    control goes on (its step grown by GROW to the largest), says so once in the steps,
+    and lands on delta_max exactly."""
+    from metagen.fe.nonlinear import GROW
+
+    path = _FakePath(lambda dz: True)
+    steps, seen = _past_onset(path)
+    assert path.calls[0] == "arc" and set(path.calls[1:]) == {"strain"}
+    assert seen[-1] == pytest.approx(1.0, abs=1e-12) and all(s.converged for s in steps)
+    gaps = np.diff(seen)
+    assert gaps[1] == pytest.approx(min(GROW * gaps[0], 0.1))  # grown after an easy step
+    assert max(gaps) <= 0.1 + 1e-12
+    notes = [s.note for s in steps if "strain control takes the path back" in s.note]
+    assert len(notes) == 1 and "takes the path back" in steps[1].note
+
+
+def test_a_failed_strain_try_hands_its_step_to_arc_length_and_the_next_waits_twice_as_long():
+    """Where strain control never converges, each try is recorded as failed ("arc length
+    takes the step") and the tries come after 1, 2, 4, ... easy arc steps; the path still
+    reaches delta_max by arc length."""
+    path = _FakePath(lambda dz: dz >= 3.0)  # (the last step lands on delta_max by strain)
+    steps, seen = _past_onset(path, delta_max=3.0, largest=0.02)
+    arcs_before_try, run = [], 0
+    for c in path.calls:
+        if c == "arc":
+            run += 1
+        else:
+            arcs_before_try.append(run)
+            run = 0
+    assert arcs_before_try[:4] == [1, 2, 4, 8]
+    failed = [s for s in steps if not s.converged]
+    assert len(failed) == len(arcs_before_try) - 1  # the last: the landing on delta_max
+    assert all("arc length takes the step" in s.note for s in failed)
+    assert seen[-1] == pytest.approx(3.0, abs=1e-12)
+
+
+def test_past_the_onset_the_loop_follows_the_elastica_by_both_methods():
+    """The rheometer's loop past the onset on the torque-free imperfect column: arc length
+    first, then strain control where it converges, to 1.2 % of L. Every state it reports is
+    converged, the last on delta_max exactly, with the elastica's force within 2 %, and no
+    stability is said lost (the states' inertia stays that of a minimum)."""
+    from metagen.fe.rheometer import _arc
+
+    pr0, t, w, L = _column(0.005)
+    X = pr0.plates.nodes
+    bottom = np.flatnonzero(np.isclose(X[:, 2], 0.0))
+    pl = Plates(X, ((pr0.top, -1.0, 1.0), (bottom, 0.0, 0.0)))
+    pr = Problem(pr0.hyper, free_map(pr0.hyper.asm.ndof, pl.dofs()), pl, pr0.top, True)
+    states, _ = follow(
+        pr,
+        [0.007 * L],
+        lambda prev, c: pr.solve(c, prev.theta, prev),
+        pr.rest(),
+        first=0.002 * L,
+        largest=0.004 * L,
+    )
+    steps, seen = [], []
+    s = SimpleNamespace(delta_max=0.012, largest_step=0.002)
+    _arc(pr, states[-2], states[-1], 1.0, L, s, steps, lambda d, st: seen.append(st), lambda: False)
+    assert any("strain control takes the path back" in x.note for x in steps)
+    assert all(x.residual < 1e-5 for x in steps if x.converged)
+    assert not any("lost" in x.note for x in steps)
+    last = seen[-1]
+    assert last.dz == pytest.approx(0.012 * L, abs=1e-12) and last.negative_eigenvalues == 0
+    E, I, A = RESIN.youngs, w * t**3 / 12, w * t
+    bend = last.dz - last.force_z * L / (E * A)
+    m = brentq(lambda m: 2 * (1 - ellipe(m) / ellipk(m)) - bend / L, 1e-12, 0.99)
+    assert last.force_z == pytest.approx(16 * ellipk(m) ** 2 * E * I / L**2, rel=0.02)

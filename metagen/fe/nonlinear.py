@@ -272,12 +272,16 @@ class Problem:
         max_iter=MAX_ITER,
         rtol=RTOL,
         patience: int | None = None,
+        watch_iterates: bool = True,
     ):
         """Newton at the plate gap dz (and rotation theta0, the start when it is free), from
         the tangent predictor of ``prev`` (a converged state: its tangent's response to the
         plates' move), or from rest. ``patience``: give up after that many fresh tangents in
         a row that bring no new smallest residual (where a caller has another method to
-        hand the step to). Raises :class:`FESolveError` if it does not converge."""
+        hand the step to). ``watch_iterates``: report the most negative eigenvalues of the
+        tangents met on the way (a bifurcation or snap passed within the step); off where
+        the step starts on a buckled path whose iterates are off it by construction, as
+        the arc's are. Raises :class:`FESolveError` if it does not converge."""
         T, h = self.T, self.hyper
         q, theta = np.zeros(T.shape[1]), float(theta0)
         if prev is not None:
@@ -309,7 +313,7 @@ class Problem:
                 fruitless += 1
                 fac = self._factor(h.tangent(u), dz, theta, f)
                 refreshes += 1
-                if fac.negative is not None:
+                if watch_iterates and fac.negative is not None:
                     passed = max(passed, fac.negative)
             else:
                 self.stats["modified"] += 1

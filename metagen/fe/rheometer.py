@@ -601,9 +601,24 @@ ARC_MIN = 1e-3  # of the first arc step: below this the path gives up
 def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
     """Arc length from ``prev`` (on in steps that adapt as follow's do) to delta_max or
     the walls' contact; the last step lands on delta_max exactly (by strain control).
-    ``failure``: strain control's failed try that handed the path on, if one did."""
+    ``failure``: strain control's failed try that handed the path on, if one did.
+
+    Strain control takes the path back where it converges. Arc length is needed where the
+    twist runs away with the compression (the onset, where the tangent at a fixed gap is
+    singular along the twist); past it the twist grows as sqrt(delta - delta_b), the state
+    at a fixed gap with the top free is again a minimum of the energy, and Newton
+    descending the energy converges where the arc's corrector, whose line search can only
+    watch the residual's norm, crawls at a sixteenth of its steps (the paper's coarse
+    design: its torque-free compression to contact 374 s by arc length, 246 s so, 363
+    factorisations against 396). So after an easy arc step the next step is first tried at
+    a fixed gap (the compression of the last step, grown by GROW after an easy one, up to
+    the largest step); a try that fails hands that step back to arc length and the next
+    try waits for twice as many easy arc steps."""
     end = s.delta_max * h0
+    cap = s.largest_step * h0
     ds = float(np.hypot(prev.dz - before.dz, w * (prev.theta - before.theta)))
+    ddz = prev.dz - before.dz  # strain control's next step
+    wait, backoff, by_strain = 1, 1, False  # easy arc steps before the next strain try
     why = (
         f"strain control failed beyond it ({failure})"
         if failure
@@ -617,30 +632,58 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
         ),
     )
     while prev.dz < end - 1e-12:
-        try:
-            st = pr.solve_arc(prev, before, ds, w)
-            if st.dz > end:  # past the end: land on it by strain control, a small step back
-                try:
-                    st = pr.solve(end, st.theta, st)
-                except FESolveError:
-                    st = pr.solve(end, prev.theta, prev)
-        except FESolveError as exc:
-            steps.append(
-                Step(
-                    prev.dz / h0,
-                    False,
-                    getattr(exc, "iterations", MAX_ITER),
-                    getattr(exc, "residual", None),
-                    None,
-                    f"{exc}; arc step cut",
+        st = None
+        if wait <= 0 and ddz > 0.0:  # (an arc step that went back in the gap: not yet)
+            nxt = min(prev.dz + ddz, end)
+            try:
+                st = pr.solve(nxt, prev.theta, prev, patience=PATIENCE, watch_iterates=False)
+            except FESolveError as exc:
+                steps.append(
+                    Step(
+                        nxt / h0,
+                        False,
+                        getattr(exc, "iterations", MAX_ITER),
+                        getattr(exc, "residual", None),
+                        None,
+                        f"{exc}; arc length takes the step",
+                    )
                 )
-            )
-            ds *= CUT
-            if ds < ARC_MIN * first:
-                raise FESolveError(
-                    f"the arc-length path stopped at delta = {prev.dz / h0:.6g}: {exc}"
-                ) from exc
-            continue
+                backoff *= 2
+                wait = backoff
+            else:
+                if not by_strain:
+                    note = (
+                        "strain control takes the path back from arc length (the twist "
+                        "follows the compression again; the top free to turn)"
+                    )
+                by_strain = True
+        if st is None:
+            try:
+                st = pr.solve_arc(prev, before, ds, w)
+                if st.dz > end:  # past the end: land on it by strain control, a small step back
+                    try:
+                        st = pr.solve(end, st.theta, st, watch_iterates=False)
+                    except FESolveError:
+                        st = pr.solve(end, prev.theta, prev, watch_iterates=False)
+            except FESolveError as exc:
+                steps.append(
+                    Step(
+                        prev.dz / h0,
+                        False,
+                        getattr(exc, "iterations", MAX_ITER),
+                        getattr(exc, "residual", None),
+                        None,
+                        f"{exc}; arc step cut",
+                    )
+                )
+                ds *= CUT
+                if ds < ARC_MIN * first:
+                    raise FESolveError(
+                        f"the arc-length path stopped at delta = {prev.dz / h0:.6g}: {exc}"
+                    ) from exc
+                continue
+            if by_strain:
+                note, by_strain = "arc length takes the path again", False
         delta = st.dz / h0
         extra = stability_note(prev, st)
         steps.append(
@@ -662,8 +705,15 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
         seen(delta, st)
         if touched():
             break
-        if st.refreshes <= 2 and st.iterations <= 12:
-            ds = min(ds * GROW, s.largest_step * h0)
+        easy = st.refreshes <= 2 and st.iterations <= 12
+        if by_strain:
+            ddz = min(ddz * GROW, cap) if easy else ddz
+            ds = min(float(np.hypot(prev.dz - before.dz, w * (prev.theta - before.theta))), cap)
+        else:
+            ddz = prev.dz - before.dz
+            if easy:
+                ds = min(ds * GROW, cap)
+                wait -= 1
 
 
 def twist(b: Body, start, delta: float, progress=None):
