@@ -1,6 +1,7 @@
 import fcntl
 import os
 import pickle
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -17,14 +18,14 @@ if _workers > 1:
     for _name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
         os.environ.setdefault(_name, _threads)
 # the tests never read or fill the user's own FE cache; the xdist workers of one run share
-# one (its entries are written atomically), so an FE calibration runs once a run
-_run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
-if _run:
-    _cache = Path(tempfile.gettempdir()) / f"metagen-test-cache-{_run}"
-    _cache.mkdir(exist_ok=True)
-    os.environ["METAGEN_CACHE"] = str(_cache)
-else:
-    os.environ["METAGEN_CACHE"] = tempfile.mkdtemp(prefix="metagen-test-cache-")
+# one (its entries are written atomically), so an FE calibration runs once a run. The
+# process that starts the run makes it (its workers inherit the variable) and removes it
+# when the run ends: a folder a run left behind each time had piled up 175 of them in /tmp
+_OWN_CACHE = None
+if not os.environ.get("METAGEN_TEST_RUN_CACHE"):
+    _OWN_CACHE = tempfile.mkdtemp(prefix="metagen-test-cache-")
+    os.environ["METAGEN_TEST_RUN_CACHE"] = _OWN_CACHE
+os.environ["METAGEN_CACHE"] = os.environ["METAGEN_TEST_RUN_CACHE"]
 
 from metagen.api import build  # noqa: E402
 from metagen.design import Design  # noqa: E402
@@ -38,6 +39,14 @@ try:
     settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 except ImportError:  # hypothesis is a test extra
     pass
+
+
+def pytest_unconfigure(config):
+    """The run's FE cache goes with the run (in the process that made it: the controller,
+    after its workers are done)."""
+    if _OWN_CACHE is not None:
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
+        os.environ.pop("METAGEN_TEST_RUN_CACHE", None)
 
 
 def pytest_report_header(config):
