@@ -588,3 +588,19 @@ def test_past_the_onset_the_loop_follows_the_elastica_by_both_methods():
     bend = last.dz - last.force_z * L / (E * A)
     m = brentq(lambda m: 2 * (1 - ellipe(m) / ellipk(m)) - bend / L, 1e-12, 0.99)
     assert last.force_z == pytest.approx(16 * ellipk(m) ** 2 * E * I / L**2, rel=0.02)
+
+
+def test_once_strain_control_has_converged_a_later_failure_waits_as_after_the_first():
+    """The wait doubles only while strain control keeps failing: it fails below a gap of
+    0.06 (tries after 1, 2 and 4 easy arc steps), converges from there, and fails again
+    where the gap crosses 0.3-0.33, where the next try waits 2 arc steps again, not 8."""
+    path = _FakePath(lambda dz: dz > 0.06 and not 0.3 < dz < 0.33)
+    _past_onset(path, delta_max=1.0, largest=0.02)
+    runs, run = [], 0
+    for c in path.calls:
+        if c == "arc":
+            run += 1
+        elif run:
+            runs.append(run)
+            run = 0
+    assert runs[:4] == [1, 2, 4, 2]

@@ -596,6 +596,7 @@ def compress(b: Body, free_rotation: bool, keep=(), progress=None, checkpoint=No
 
 ARC_FROM = 1.0  # the twist's plate displacement over the compression's, per step
 ARC_MIN = 1e-3  # of the first arc step: below this the path gives up
+STRAIN_BACKOFF = 2  # after a failed strain try, the next waits this many times as long
 
 
 def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
@@ -613,7 +614,8 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
     factorisations against 396). So after an easy arc step the next step is first tried at
     a fixed gap (the compression of the last step, grown by GROW after an easy one, up to
     the largest step); a try that fails hands that step back to arc length and the next
-    try waits for twice as many easy arc steps."""
+    try waits for twice as many easy arc steps as the last (once strain control has
+    converged again, one)."""
     end = s.delta_max * h0
     cap = s.largest_step * h0
     ds = float(np.hypot(prev.dz - before.dz, w * (prev.theta - before.theta)))
@@ -648,7 +650,7 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
                         f"{exc}; arc length takes the step",
                     )
                 )
-                backoff *= 2
+                backoff *= STRAIN_BACKOFF
                 wait = backoff
             else:
                 if not by_strain:
@@ -656,7 +658,7 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
                         "strain control takes the path back from arc length (the twist "
                         "follows the compression again; the top free to turn)"
                     )
-                by_strain = True
+                by_strain, backoff = True, 1
         if st is None:
             try:
                 st = pr.solve_arc(prev, before, ds, w)
