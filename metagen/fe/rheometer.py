@@ -609,9 +609,10 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
     singular along the twist); past it the twist grows as sqrt(delta - delta_b), the state
     at a fixed gap with the top free is again a minimum of the energy, and Newton
     descending the energy converges where the arc's corrector, whose line search can only
-    watch the residual's norm, crawls at a sixteenth of its steps (the paper's coarse
-    design: its torque-free compression to contact 374 s by arc length, 246 s so, 363
-    factorisations against 396). So after an easy arc step the next step is first tried at
+    watch the residual's norm, crawls at 1/32-1/4 of its steps (the paper's coarse design,
+    its torque-free compression to contact alone: 374 s by arc length, 396 factorisations;
+    296 s with this rule, 384, 25 minutes later; the whole coarse run one after the other
+    447 s before, 361 s after). So after an easy arc step the next step is first tried at
     a fixed gap (the compression of the last step, grown by GROW after an easy one, up to
     the largest step); a try that fails hands that step back to arc length and the next
     try waits for twice as many easy arc steps as the last (once strain control has
