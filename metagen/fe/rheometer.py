@@ -599,6 +599,18 @@ ARC_MIN = 1e-3  # of the first arc step: below this the path gives up
 STRAIN_BACKOFF = 2  # after a failed strain try, the next waits this many times as long
 
 
+def _failed(control: float, exc: FESolveError, then: str) -> Step:
+    """A failed try's record: its solver's last iterations and residual, and what came next."""
+    return Step(
+        control,
+        False,
+        getattr(exc, "iterations", MAX_ITER),
+        getattr(exc, "residual", None),
+        None,
+        f"{exc}; {then}",
+    )
+
+
 def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
     """Arc length from ``prev`` (on in steps that adapt as follow's do) to delta_max or
     the walls' contact; the last step lands on delta_max exactly (by strain control).
@@ -641,16 +653,7 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
             try:
                 st = pr.solve(nxt, prev.theta, prev, patience=PATIENCE, watch_iterates=False)
             except FESolveError as exc:
-                steps.append(
-                    Step(
-                        nxt / h0,
-                        False,
-                        getattr(exc, "iterations", MAX_ITER),
-                        getattr(exc, "residual", None),
-                        None,
-                        f"{exc}; arc length takes the step",
-                    )
-                )
+                steps.append(_failed(nxt / h0, exc, "arc length takes the step"))
                 backoff *= STRAIN_BACKOFF
                 wait = backoff
             else:
@@ -669,16 +672,7 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
                     except FESolveError:
                         st = pr.solve(end, prev.theta, prev, watch_iterates=False)
             except FESolveError as exc:
-                steps.append(
-                    Step(
-                        prev.dz / h0,
-                        False,
-                        getattr(exc, "iterations", MAX_ITER),
-                        getattr(exc, "residual", None),
-                        None,
-                        f"{exc}; arc step cut",
-                    )
-                )
+                steps.append(_failed(prev.dz / h0, exc, "arc step cut"))
                 ds *= CUT
                 if ds < ARC_MIN * first:
                     raise FESolveError(
