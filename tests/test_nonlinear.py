@@ -476,15 +476,15 @@ class _FakePath:
     step moves the gap by half its length and the twist by its length; strain control at a
     fixed gap converges where ``strain_ok`` says (else it fails as Newton would)."""
 
-    def __init__(self, strain_ok):
-        self.strain_ok, self.calls = strain_ok, []
+    def __init__(self, strain_ok, arc_refreshes=1):
+        self.strain_ok, self.calls, self.arc_refreshes = strain_ok, [], arc_refreshes
 
     @staticmethod
-    def state(dz, theta, before=None):
+    def state(dz, theta, before=None, refreshes=1):
         return SimpleNamespace(
             dz=dz,
             theta=theta,
-            refreshes=1,
+            refreshes=refreshes,
             iterations=3,
             residual=1e-7,
             negative_eigenvalues=0,
@@ -496,7 +496,7 @@ class _FakePath:
 
     def solve_arc(self, prev, before, ds, w):
         self.calls.append("arc")
-        return self.state(prev.dz + 0.5 * ds, prev.theta + ds / w, prev)
+        return self.state(prev.dz + 0.5 * ds, prev.theta + ds / w, prev, self.arc_refreshes)
 
     def solve(self, dz, theta, prev, patience=None, watch_iterates=True):
         assert not watch_iterates  # past the onset the iterates' inertia is not the path's
@@ -536,11 +536,14 @@ def test_past_the_onset_strain_control_takes_the_path_back_where_it_converges():
     assert len(notes) == 1 and "takes the path back" in steps[1].note
 
 
-def test_a_failed_strain_try_hands_its_step_to_arc_length_and_the_next_waits_twice_as_long():
+@pytest.mark.parametrize("arc_refreshes", [1, 4], ids=["easy-arc-steps", "hard-arc-steps"])
+def test_a_failed_strain_try_hands_its_step_to_arc_length_and_the_next_waits_twice_as_long(
+    arc_refreshes,
+):
     """Where strain control never converges, each try is recorded as failed ("arc length
-    takes the step") and the tries come after 1, 2, 4, ... easy arc steps; the path still
-    reaches delta_max by arc length."""
-    path = _FakePath(lambda dz: dz >= 3.0)  # (the last step lands on delta_max by strain)
+    takes the step") and the tries come after 1, 2, 4, ... arc steps, hard ones (four fresh
+    tangents) counted as easy ones are; the path still reaches delta_max by arc length."""
+    path = _FakePath(lambda dz: dz >= 3.0, arc_refreshes)  # (it lands on delta_max by strain)
     steps, seen = _past_onset(path, delta_max=3.0, largest=0.02)
     arcs_before_try, run = [], 0
     for c in path.calls:

@@ -622,18 +622,21 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
     at a fixed gap with the top free is again a minimum of the energy, and Newton
     descending the energy converges where the arc's corrector, whose line search can only
     watch the residual's norm, crawls at 1/32-1/4 of its steps (the paper's coarse design,
-    its torque-free compression to contact alone: 374 s by arc length, 396 factorisations;
-    296 s with this rule, 384, 25 minutes later; the whole coarse run one after the other
-    447 s before, 361 s after). So after an easy arc step the next step is first tried at
-    a fixed gap (the compression of the last step, grown by GROW after an easy one, up to
-    the largest step); a try that fails hands that step back to arc length and the next
-    try waits for twice as many easy arc steps as the last (once strain control has
-    converged again, one)."""
+    its torque-free compression to contact alone: 396 factorisations by arc length, 363 so;
+    the whole coarse run, one after the other, 447 s before strain control came back and
+    361 s with its first rule, which counted only easy arc steps toward the wait). So after
+    an arc step the next step is first tried at a
+    fixed gap (the compression of the last step, grown by GROW after an easy one, up to the
+    largest step); a try that fails hands that step back to arc length and the next try
+    waits for twice as many arc steps as the last (once strain control has converged again,
+    one). Counting only easy arc steps had left the paper's coarse path to arc length from
+    delta 0.057 to contact, its arc steps there all hard: 384 factorisations against 363
+    (485 s against 462 s, one after the other)."""
     end = s.delta_max * h0
     cap = s.largest_step * h0
     ds = float(np.hypot(prev.dz - before.dz, w * (prev.theta - before.theta)))
     ddz = prev.dz - before.dz  # strain control's next step
-    wait, backoff, by_strain = 1, 1, False  # easy arc steps before the next strain try
+    wait, backoff, by_strain = 1, 1, False  # arc steps before the next strain try
     why = (
         f"strain control failed beyond it ({failure})"
         if failure
@@ -708,9 +711,9 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
             ds = min(float(np.hypot(prev.dz - before.dz, w * (prev.theta - before.theta))), cap)
         else:
             ddz = prev.dz - before.dz
+            wait -= 1  # hard arc steps count too: there strain control is worth a try most
             if easy:
                 ds = min(ds * GROW, cap)
-                wait -= 1
 
 
 def twist(b: Body, start, delta: float, progress=None):
