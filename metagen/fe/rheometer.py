@@ -625,13 +625,13 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
     its torque-free compression to contact alone: 396 factorisations by arc length, 363 so;
     the whole coarse run, one after the other, 447 s before strain control came back and
     361 s with its first rule, which counted only easy arc steps toward the wait). So after
-    an arc step the next step is first tried at a
-    fixed gap (the compression of the last step, grown by GROW after an easy one, up to the
-    largest step); a try that fails hands that step back to arc length and the next try
-    waits for twice as many arc steps as the last (once strain control has converged again,
-    one). Counting only easy arc steps had left the paper's coarse path to arc length from
-    delta 0.057 to contact, its arc steps there all hard: 384 factorisations against 363
-    (485 s against 462 s, one after the other)."""
+    an arc step the next step is first tried at a fixed gap (the compression of the last
+    step, grown by GROW after an easy one, up to the largest step); a try that fails hands
+    that step back to arc length and the next try waits for twice as many arc steps as the
+    last (once strain control has converged again, one). Counting only easy arc steps had
+    left the paper's coarse path to arc length from delta 0.057 to contact, its arc steps
+    there all hard: 384 factorisations against 363 (485 s against 462 s, one after the
+    other)."""
     end = s.delta_max * h0
     cap = s.largest_step * h0
     ds = float(np.hypot(prev.dz - before.dz, w * (prev.theta - before.theta)))
