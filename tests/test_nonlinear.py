@@ -283,14 +283,10 @@ def test_the_arc_parabola_extrapolates_a_path_to_third_order():
     assert d1 < 1e-2 and d1 / d2 > 3.5
 
 
-def test_the_tangents_inertia_turns_negative_at_eulers_load():
-    """A perfect column held on its straight path (its displacement mirror-symmetric about
-    the mid-plane, by ties) is stable below Euler's strain and not above: the factor's
-    inertia of the unconstrained tangent goes from no negative eigenvalue to one."""
-    pr, t, w, L = _column(0.0)
+def _held(pr, t):
+    """The column held on its straight path: its displacement mirror-symmetric about the
+    mid-plane x = t / 2, by ties."""
     X = pr.plates.nodes
-    I, A = w * t**3 / 12, w * t
-    eps_cr = 4 * math.pi**2 * I / (A * L**2)
     key = {tuple(np.round(p, 9)): i for i, p in enumerate(X)}
     ties = []
     for i, p in enumerate(X):
@@ -299,7 +295,17 @@ def test_the_tangents_inertia_turns_negative_at_eulers_load():
             ties.append((i, i, np.eye(3)[:, 1:]))  # on the mid-plane: no u_x
         elif p[0] > t / 2:
             ties.append((i, j, np.diag([-1.0, 1.0, 1.0])))
-    held = Problem(pr.hyper, free_map(pr.hyper.asm.ndof, pr.plates.dofs(), ties), pr.plates, pr.top)
+    return Problem(pr.hyper, free_map(pr.hyper.asm.ndof, pr.plates.dofs(), ties), pr.plates, pr.top)
+
+
+def test_the_tangents_inertia_turns_negative_at_eulers_load():
+    """A perfect column held on its straight path (its displacement mirror-symmetric about
+    the mid-plane, by ties) is stable below Euler's strain and not above: the factor's
+    inertia of the unconstrained tangent goes from no negative eigenvalue to one."""
+    pr, t, w, L = _column(0.0)
+    I, A = w * t**3 / 12, w * t
+    eps_cr = 4 * math.pi**2 * I / (A * L**2)
+    held = _held(pr, t)
     negatives = {}
     for f in (0.9, 1.1):
         states, _ = follow(
@@ -314,6 +320,29 @@ def test_the_tangents_inertia_turns_negative_at_eulers_load():
         K = pr.T.T @ pr.hyper.tangent(st.u) @ pr.T
         negatives[f] = factor(K).negative
     assert negatives == {0.9: 0, 1.1: 1}
+
+
+def test_a_state_that_takes_its_last_iterates_factor_has_its_own_inertia():
+    """The factor of the last fresh Newton iterate, where its residual was below REUSE_BELOW,
+    is the converged state's (one assembly and factorisation fewer a step): along the
+    elastica, through its buckling and on past it, every state's inertia is the one its own
+    tangent has, and states took it that way."""
+    from metagen.fe.nonlinear import REUSE_BELOW
+
+    pr, t, w, L = _column(0.005)
+    states, _ = follow(
+        pr,
+        [0.02 * L],
+        lambda prev, c: pr.solve(c, 0.0, prev),
+        pr.rest(),
+        first=0.001 * L,
+        largest=0.004 * L,
+    )
+    assert pr.stats.get("reused", 0) >= 2 and 0.0 < REUSE_BELOW < 1e-2
+    own = [factor(pr.reduced_tangent(pr.hyper.tangent(s.u), s.dz, 0.0, None)).negative
+           for s in states[1:]]  # fmt: skip
+    assert [s.negative_eigenvalues for s in states[1:]] == own
+    assert max(s.residual for s in states) < 1e-5
 
 
 def test_the_positive_definite_factor_solves_without_refinement_and_refuses_an_indefinite():

@@ -13,8 +13,9 @@ from .results import LEVELS
 # 2: the imperfection's sign fixed; 3: the wedge's ring rotations over a period, the contact
 # gap without the cuts' own faces; 4: the torque-free compression seeded with its own mode;
 # 5: past the onset strain control takes the torque-free path back (other states sampled);
-# 6: every arc step, not only an easy one, counts toward strain control's next try
-RHEOMETER_VERSION = 6
+# 6: every arc step, not only an easy one, counts toward strain control's next try;
+# 7: a state takes its last fresh iterate's factor where that was in Newton's basin
+RHEOMETER_VERSION = 7
 TORSION_DELTAS = (0.005, 0.03, 0.06, 0.10)
 TORSION_PHIS = (0.025, 0.05, 0.075, 0.1)  # rad, the torsion's recorded angles
 DOMAINS = {
