@@ -505,8 +505,9 @@ class _FakePath:
     step moves the gap by half its length and the twist by its length; strain control at a
     fixed gap converges where ``strain_ok`` says (else it fails as Newton would)."""
 
-    def __init__(self, strain_ok, arc_refreshes=1):
+    def __init__(self, strain_ok, arc_refreshes=1, strain_refreshes=1):
         self.strain_ok, self.calls, self.arc_refreshes = strain_ok, [], arc_refreshes
+        self.strain_refreshes = strain_refreshes
 
     @staticmethod
     def state(dz, theta, before=None, refreshes=1):
@@ -534,7 +535,7 @@ class _FakePath:
             err = FESolveError(f"Newton did not converge at dz = {dz}")
             err.residual, err.iterations = 1e-3, 9
             raise err
-        return self.state(dz, prev.theta + 0.1, prev)
+        return self.state(dz, prev.theta + 0.1, prev, self.strain_refreshes)
 
 
 def _past_onset(path, delta_max=1.0, largest=0.1):
@@ -563,6 +564,22 @@ def test_past_the_onset_strain_control_takes_the_path_back_where_it_converges():
     assert max(gaps) <= 0.1 + 1e-12
     notes = [s.note for s in steps if "strain control takes the path back" in s.note]
     assert len(notes) == 1 and "takes the path back" in steps[1].note
+
+
+def test_past_the_onset_a_strain_step_grows_after_up_to_four_fresh_tangents():
+    """Past the onset a strain step takes 3-5 fresh tangents whatever its length, so one of
+    up to STRAIN_EASY grows the next by GROW; one of more keeps its length."""
+    from metagen.fe.nonlinear import GROW
+    from metagen.fe.rheometer import STRAIN_EASY
+
+    def gaps(refreshes):
+        path = _FakePath(lambda dz: True, strain_refreshes=refreshes)
+        _steps, seen = _past_onset(path, delta_max=0.2, largest=0.1)
+        return np.diff(seen)
+
+    grown, kept = gaps(STRAIN_EASY), gaps(STRAIN_EASY + 1)
+    assert grown[2] == pytest.approx(GROW * grown[1]) and STRAIN_EASY == 4
+    assert kept[2] == pytest.approx(kept[1])
 
 
 @pytest.mark.parametrize("arc_refreshes", [1, 4], ids=["easy-arc-steps", "hard-arc-steps"])

@@ -597,6 +597,10 @@ def compress(b: Body, free_rotation: bool, keep=(), progress=None, checkpoint=No
 ARC_FROM = 1.0  # the twist's plate displacement over the compression's, per step
 ARC_MIN = 1e-3  # of the first arc step: below this the path gives up
 STRAIN_BACKOFF = 2  # after a failed strain try, the next waits this many times as long
+# past the onset a strain step grows after up to this many fresh tangents (an arc step, as
+# follow's, after 2): there every step takes 3-5 whatever its length (0.0004-0.01 of
+# strain), so a longer one costs no more
+STRAIN_EASY = 4
 
 
 def _failed(control: float, exc: FESolveError, then: str) -> Step:
@@ -626,7 +630,8 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
     the whole coarse run, one after the other, 447 s before strain control came back and
     361 s with its first rule, which counted only easy arc steps toward the wait). So after
     an arc step the next step is first tried at a fixed gap (the compression of the last
-    step, grown by GROW after an easy one, up to the largest step); a try that fails hands
+    step, grown by GROW after one of up to STRAIN_EASY fresh tangents, up to the largest
+    step); a try that fails hands
     that step back to arc length and the next try waits for twice as many arc steps as the
     last (once strain control has converged again, one). Counting only easy arc steps had
     left the paper's coarse path to arc length from delta 0.057 to contact, its arc steps
@@ -707,7 +712,8 @@ def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
             break
         easy = st.refreshes <= 2 and st.iterations <= 12
         if by_strain:
-            ddz = min(ddz * GROW, cap) if easy else ddz
+            grow = st.refreshes <= STRAIN_EASY and st.iterations <= 12
+            ddz = min(ddz * GROW, cap) if grow else ddz
             ds = min(float(np.hypot(prev.dz - before.dz, w * (prev.theta - before.theta))), cap)
         else:
             ddz = prev.dz - before.dz
