@@ -616,27 +616,26 @@ def _failed(control: float, exc: FESolveError, then: str) -> Step:
 
 
 def _arc(pr, before, prev, w, h0, s, steps, seen, touched, failure=None):
-    """Arc length from ``prev`` (on in steps that adapt as follow's do) to delta_max or
-    the walls' contact; the last step lands on delta_max exactly (by strain control).
+    """Arc length from ``prev`` (on in steps that adapt as follow's do) to delta_max or the
+    walls' contact; the last step lands on delta_max exactly (by strain control).
     ``failure``: strain control's failed try that handed the path on, if one did.
 
     Strain control takes the path back where it converges. Arc length is needed where the
     twist runs away with the compression (the onset, where the tangent at a fixed gap is
     singular along the twist); past it the twist grows as sqrt(delta - delta_b), the state
-    at a fixed gap with the top free is again a minimum of the energy, and Newton
-    descending the energy converges where the arc's corrector, whose line search can only
-    watch the residual's norm, crawls at 1/32-1/4 of its steps (the paper's coarse design,
-    its torque-free compression to contact alone: 396 factorisations by arc length, 363 so;
-    the whole coarse run, one after the other, 447 s before strain control came back and
-    361 s with its first rule, which counted only easy arc steps toward the wait). So after
-    an arc step the next step is first tried at a fixed gap (the compression of the last
-    step, grown by GROW after one of up to STRAIN_EASY fresh tangents, up to the largest
-    step); a try that fails hands
-    that step back to arc length and the next try waits for twice as many arc steps as the
-    last (once strain control has converged again, one). Counting only easy arc steps had
-    left the paper's coarse path to arc length from delta 0.057 to contact, its arc steps
-    there all hard: 384 factorisations against 363 (485 s against 462 s, one after the
-    other)."""
+    at a fixed gap with the top free is again a minimum of the energy, and Newton descending
+    the energy converges where the arc's corrector, whose line search can only watch the
+    residual's norm, crawls at 1/32-1/4 of its steps (the paper's coarse design, its
+    torque-free compression to contact alone: 396 factorisations by arc length, 363 so; the
+    whole coarse run, one after the other, 447 s before strain control came back and 361 s with
+    its first rule, which counted only easy arc steps toward the wait). So after an arc step
+    the next step is first tried at a fixed gap (the compression of the last step, grown by
+    GROW after one of up to STRAIN_EASY fresh tangents, up to the largest step); a try that
+    fails hands that step back to arc length and the next try waits for twice as many arc
+    steps as the last (once strain control has converged again, one). Counting only easy arc
+    steps had left the paper's coarse path to arc length from delta 0.057 to contact, its
+    arc steps there all hard: 384 factorisations against 363 (485 s against 462 s, one after
+    the other)."""
     end = s.delta_max * h0
     cap = s.largest_step * h0
     ds = float(np.hypot(prev.dz - before.dz, w * (prev.theta - before.theta)))
