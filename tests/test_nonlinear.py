@@ -345,31 +345,6 @@ def test_a_state_that_takes_its_last_iterates_factor_has_its_own_inertia():
     assert max(s.residual for s in states) < 1e-5
 
 
-def test_newtons_last_iteration_is_checked_and_a_near_one_gets_a_few_more():
-    """A solve that converges on its max_iter-th update converges with max_iter (its result
-    was once thrown away: the try failed and was redone at half the step), one a step short
-    of it fails with the updates it made; and a Newton within NEAR_BELOW of the tolerance
-    at max_iter goes on for up to EXTRA_ITER more."""
-    from metagen.fe.nonlinear import EXTRA_ITER, NEAR_BELOW, RTOL, _spent
-
-    pr, t, w, L = _column(0.005)
-    start = pr.rest()
-    n = pr.solve(0.002 * L, 0.0, start).iterations  # at Euler's load: 12 updates
-    assert n >= 4
-    assert pr.solve(0.002 * L, 0.0, start, max_iter=n).iterations == n
-    try:  # a step short: on where the residual was near, else a failure with what it made
-        assert pr.solve(0.002 * L, 0.0, start, max_iter=n - 1).iterations == n
-    except FESolveError as exc:
-        assert exc.iterations == n - 1 and exc.residual >= NEAR_BELOW
-        assert f"after {n - 1} iterations" in str(exc)
-    with pytest.raises(FESolveError) as exc:
-        pr.solve(0.002 * L, 0.0, start, max_iter=1, rtol=RTOL)
-    assert exc.value.iterations == 1
-    assert not _spent(14, 14, 1.0) and _spent(15, 14, 1.0)
-    assert not _spent(15 + EXTRA_ITER - 1, 14, 0.5 * NEAR_BELOW)
-    assert _spent(15 + EXTRA_ITER, 14, 0.5 * NEAR_BELOW)
-
-
 def test_the_positive_definite_factor_solves_without_refinement_and_refuses_an_indefinite():
     """The linear tier's K_ff is SPD: PARDISO's Cholesky. Its solves run no refinement step
     (iparm[6]: the steps taken; two on every solve was pypardiso's default and tripled a

@@ -34,9 +34,6 @@ RTOL = 1e-5  # residual over the largest nodal force (a buckled plateau stalls n
 # (its inertia and the next step's predictor): Newton is then in its quadratic basin, the
 # state one or two corrections away
 REUSE_BELOW = 1e-3
-# a Newton within this of the tolerance at MAX_ITER goes on for up to EXTRA_ITER more (the
-# paper's coarse run: six tries stopped at 2e-5-2e-4, then redone at half the step)
-NEAR_BELOW, EXTRA_ITER = 3e-4, 4
 GROW, CUT = 1.6, 0.5
 MIN_STEP_FRACTION = 1e-4  # of the first step: below this a path gives up
 
@@ -298,8 +295,7 @@ class Problem:
         fac = None if prev is None else prev.factor
         last, res, passed, refreshes = math.inf, math.inf, 0, 0
         best, fruitless, near = math.inf, 0, None  # near: a fresh (K, factor) below REUSE_BELOW
-        start = self.stats["iterations"]
-        for it in range(1, max_iter + EXTRA_ITER + 2):
+        for it in range(1, max_iter + 1):
             u = self.displacement(q, dz, theta)
             f = self._force(u)
             r = T.T @ f
@@ -310,7 +306,7 @@ class Problem:
             res = float(np.linalg.norm(r)) / scale
             if res < rtol:
                 return self._converged(u, q, dz, theta, f, it - 1, res, passed, refreshes, near)
-            if not math.isfinite(res) or _spent(it, max_iter, res):
+            if not math.isfinite(res):
                 break
             stale = not (fac is None or res > MODIFIED_RATE * last)
             if res < best:
@@ -356,13 +352,12 @@ class Problem:
             self.stats["iterations"] += 1
             if self.trace is not None:
                 self.trace.append((dz, res, not stale, step))
-        done = self.stats["iterations"] - start
         err = FESolveError(
-            f"Newton did not converge at dz = {dz:.6g} mm (residual {res:.2e} after {done} "
+            f"Newton did not converge at dz = {dz:.6g} mm (residual {res:.2e} after {it} "
             "iterations)"
         )
         err.residual = res if math.isfinite(res) else None
-        err.iterations = done
+        err.iterations = it
         raise err
 
     def solve_arc(
@@ -392,8 +387,7 @@ class Problem:
         fac = prev.factor if x_b is not None else None
         last, res, refreshes = math.inf, math.inf, 0
         best, fruitless, near = math.inf, 0, None
-        start = self.stats["iterations"]
-        for it in range(1, max_iter + EXTRA_ITER + 2):
+        for it in range(1, max_iter + 1):
             u = self.displacement(q, dz, theta)
             f = self._force(u)
             t1 = self.plates.motion(dz, theta, 1)
@@ -406,7 +400,7 @@ class Problem:
                 # their tangents' inertia says nothing of the path's stability, which the
                 # converged states' own inertia tells
                 return self._converged(u, q, dz, theta, f, it - 1, res, 0, refreshes, near)
-            if not math.isfinite(res) or _spent(it, max_iter, res):
+            if not math.isfinite(res):
                 break
             stale = not (fac is None or res > MODIFIED_RATE * last)
             if res < best:
@@ -460,13 +454,12 @@ class Problem:
             self.stats["iterations"] += 1
             if self.trace is not None:
                 self.trace.append((dz, res, not stale, step))
-        done = self.stats["iterations"] - start
         err = FESolveError(
             f"arc length did not converge from dz = {prev.dz:.6g} mm by ds = {ds:.3g} mm "
-            f"(residual {res:.2e} after {done} iterations)"
+            f"(residual {res:.2e} after {it} iterations)"
         )
         err.residual = res if math.isfinite(res) else None
-        err.iterations = done
+        err.iterations = it
         raise err
 
     def _arc_predict(self, prev, before, sec, ratio, ds, weight):
@@ -664,13 +657,6 @@ class Problem:
     def _factor(self, K, dz, theta, f) -> Factor:
         self.stats["factorizations"] += 1
         return factor(self.reduced_tangent(K, dz, theta, f), self._patterns)
-
-
-def _spent(it: int, max_iter: int, res: float) -> bool:
-    """Whether a Newton at the start of its ``it``-th iteration, at residual ``res``, has
-    had its iterations: ``max_iter`` of them (the last one's result checked, not thrown
-    away), and EXTRA_ITER more where it is within NEAR_BELOW of converging."""
-    return it > max_iter + (EXTRA_ITER if res < NEAR_BELOW else 0)
 
 
 def _parabola(states, ds: float, weight: float):
