@@ -435,6 +435,40 @@ def test_singular_solve_is_an_error_not_a_number(h, kind):
     assert err.value.exit_code == 1
 
 
+def test_a_pypardiso_that_moved_its_mkl_handles_gives_superlu_not_a_crash(monkeypatch):
+    """metagen borrows two ctypes handles of pypardiso's solver (0.x: a minor release may
+    move them): where they are gone, the tier factors with SuperLU, as without pypardiso."""
+    pypardiso = pytest.importorskip("pypardiso")
+    import scipy.sparse as sp
+
+    from metagen.fe import factor as fa
+
+    class Moved:  # a release whose solver keeps MKL elsewhere
+        def __init__(self, mtype):
+            self.mtype = mtype
+
+    def fresh():  # the lookups are made once a process
+        for name in ("_mkl_found", "_mkl_solver", "_pardiso_library"):
+            getattr(getattr(fa, name, None), "cache_clear", lambda: None)()
+
+    monkeypatch.setattr(pypardiso, "PyPardisoSolver", Moved)
+    fresh()
+    try:
+        n = fa.PARDISO_FROM + 10  # large enough for PARDISO
+        K = sp.diags([-1.0, 2.5, -1.0], [-1, 0, 1], shape=(n, n), format="csr")
+        f = fa.Factor(K)
+        b = np.arange(n, dtype=float)
+        assert f.kind == "SuperLU" and f.negative == 0
+        assert np.linalg.norm(K @ f.solve(b) - b) < 1e-10 * np.linalg.norm(b)
+        assert fa.mkl_threads_here(1) == 0  # no MKL to set
+        with pytest.raises(ImportError, match="handles"):
+            fa._pardiso_library()
+    finally:
+        monkeypatch.undo()
+        fresh()
+    assert fa.Factor(K).kind == "PARDISO"
+
+
 def test_cache_round_trip_and_key(tmp_path, monkeypatch, paper_fe):
     from metagen.fe import FECalibration, cache, cache_key, cached_calibrate
 

@@ -315,10 +315,22 @@ def _mkl_runtime():
     return _mkl_solver().libmkl
 
 
-@functools.cache
 def _mkl_solver():
-    import pypardiso
+    """pypardiso's solver, whose two ctypes handles (``libmkl``, ``_mkl_pardiso``) are
+    borrowed; ImportError (so SuperLU instead) without pypardiso or MKL, or where a
+    pypardiso release no longer holds them so. Found, or not, once a process."""
+    found = _mkl_found()
+    if isinstance(found, ImportError):
+        raise found
+    return found
 
+
+@functools.cache
+def _mkl_found():
+    try:
+        import pypardiso
+    except ImportError as exc:
+        return exc
     if not os.environ.get("PYPARDISO_MKL_RT"):
         # where the mkl wheel puts it first: the recursive walk of site-packages took
         # 0.2-0.7 s here, a calibration's tenth
@@ -327,7 +339,12 @@ def _mkl_solver():
         )
         if found:
             os.environ["PYPARDISO_MKL_RT"] = found[0]
-    return pypardiso.PyPardisoSolver(mtype=-2)
+    try:
+        solver = pypardiso.PyPardisoSolver(mtype=-2)
+        solver.libmkl, solver._mkl_pardiso  # noqa: B018 - the handles borrowed
+    except (AttributeError, OSError) as exc:  # a release that moved them, or no MKL to load
+        return ImportError(f"pypardiso's MKL handles are not where metagen borrows them: {exc}")
+    return solver
 
 
 @functools.cache
