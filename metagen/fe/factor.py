@@ -141,11 +141,11 @@ class Analysis:
     def __del__(self):
         # MKL holds PARDISO's factors outside Python's heap: free them with the object, or
         # every factorisation of a long path stays allocated (a coarse run grew to 24 GB)
-        if getattr(self, "_pt", None) is not None and self._pt.any():
-            try:
+        try:  # the test too: at interpreter shutdown numpy itself may be half gone
+            if getattr(self, "_pt", None) is not None and self._pt.any():
                 self._call(-1, 1, np.zeros(1), np.zeros((self.n, 1)))
-            except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to free
-                pass
+        except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to free
+            pass
 
 
 class Patterns:
