@@ -345,6 +345,27 @@ def test_a_state_that_takes_its_last_iterates_factor_has_its_own_inertia():
     assert max(s.residual for s in states) < 1e-5
 
 
+def test_a_stale_direction_that_climbs_the_energy_is_refused_and_the_tangent_refreshed():
+    """Modified Newton steps along an older factor's direction. Where that direction climbs
+    the energy at every step the line search tries, down to the shortest (1/32), it is not
+    taken: the tangent is refreshed at the same point. (Taking the shortest step anyway had
+    doubled the residual, in 50 of the 493 iterations of the paper's coarse torque-free
+    path.) Given a state whose factor is of -K, whose every direction climbs (and no
+    tangent, so that the step starts from the state itself), the next step's first
+    iteration taken is a fresh one, and the step converges. Far below Euler's strain."""
+    from dataclasses import replace
+
+    pr, t, w, L = _column(0.005)
+    st = pr.solve(0.0002 * L, 0.0, pr.rest())
+    K = pr.reduced_tangent(pr.hyper.tangent(st.u), st.dz, 0.0, None)
+    climbing = replace(st, factor=factor(-K), tangent=None)
+    pr.trace = []
+    nxt = pr.solve(0.0004 * L, 0.0, climbing)
+    dz, _res, fresh, step = pr.trace[0]
+    assert fresh and dz == 0.0004 * L
+    assert nxt.residual < 1e-5 and nxt.refreshes >= 1
+
+
 def test_the_positive_definite_factor_solves_without_refinement_and_refuses_an_indefinite():
     """The linear tier's K_ff is SPD: PARDISO's Cholesky. Its solves run no refinement step
     (iparm[6]: the steps taken; two on every solve was pypardiso's default and tripled a

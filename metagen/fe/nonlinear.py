@@ -339,8 +339,11 @@ class Problem:
                 except FESolveError:
                     step *= 0.5
                     continue
-                if W <= W0 + 1e-10 * abs(W0) + 1e-14 or step < 0.05:
+                if W <= W0 + 1e-10 * abs(W0) + 1e-14:
                     ok = True
+                    break
+                if step < 0.05:  # a fresh direction's shortest step is taken, a stale one's not
+                    ok = not stale
                     break
                 step *= 0.5
             if not ok:
@@ -441,8 +444,11 @@ class Problem:
                     rn = self._residual(qn, zn, tn)
                 except FESolveError:
                     rn = math.inf
-                if rn < res * scale or step < 0.05:
-                    ok = math.isfinite(rn)
+                if rn < res * scale:
+                    ok = True
+                    break
+                if step < 0.05:  # as in solve: a stale direction that never descends refreshes
+                    ok = math.isfinite(rn) and not stale
                     break
                 step *= 0.5
             if not ok:

@@ -15,8 +15,10 @@ from .results import LEVELS
 # 5: past the onset strain control takes the torque-free path back (other states sampled);
 # 6: every arc step, not only an easy one, counts toward strain control's next try;
 # 7: a state takes its last fresh iterate's factor where that was in Newton's basin;
-# 8: past the onset a strain step grows after up to four fresh tangents
-RHEOMETER_VERSION = 8
+# 8: past the onset a strain step grows after up to four fresh tangents (9 was a reverted
+# trial's, whose entries may be on file); 10: a stale Newton direction that never descends
+# refreshes the tangent instead of taking the shortest step
+RHEOMETER_VERSION = 10
 TORSION_DELTAS = (0.005, 0.03, 0.06, 0.10)
 TORSION_PHIS = (0.025, 0.05, 0.075, 0.1)  # rad, the torsion's recorded angles
 DOMAINS = {
