@@ -361,7 +361,7 @@ def test_a_stale_direction_that_climbs_the_energy_is_refused_and_the_tangent_ref
     climbing = replace(st, factor=factor(-K), tangent=None)
     pr.trace = []
     nxt = pr.solve(0.0004 * L, 0.0, climbing)
-    dz, _res, fresh, step = pr.trace[0]
+    dz, _res, fresh, _step = pr.trace[0]
     assert fresh and dz == 0.0004 * L
     assert nxt.residual < 1e-5 and nxt.refreshes >= 1
 
