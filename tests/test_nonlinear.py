@@ -366,6 +366,23 @@ def test_a_stale_direction_that_climbs_the_energy_is_refused_and_the_tangent_ref
     assert nxt.residual < 1e-5 and nxt.refreshes >= 1
 
 
+def test_the_tangent_summed_straight_into_csr_is_the_block_sum():
+    """The hyperelastic tangent's element matrices go straight into the dof-level CSR
+    values; the same matrices through the block pattern (the linear tier's path) give the
+    same matrix to round-off, with the same pattern, sorted."""
+    m, h = _cube(3)
+    a = h.asm
+    rng = np.random.default_rng(4)
+    E = len(a.tets)
+    M = rng.standard_normal((E, 10, 3, 10, 3))
+    chunks = [slice(0, E // 3), slice(E // 3, E)]
+    K = a._csr((sl, M[sl]) for sl in chunks)
+    B = a._blocks((sl, np.ascontiguousarray(M[sl].transpose(0, 1, 3, 2, 4))) for sl in chunks)
+    assert K.has_sorted_indices and np.array_equal(K.indptr, B.indptr)
+    assert np.array_equal(K.indices, B.indices)
+    assert np.abs(K.data - B.data).max() <= 1e-13 * np.abs(B.data).max()
+
+
 def test_the_positive_definite_factor_solves_without_refinement_and_refuses_an_indefinite():
     """The linear tier's K_ff is SPD: PARDISO's Cholesky. Its solves run no refinement step
     (iparm[6]: the steps taken; two on every solve was pypardiso's default and tripled a

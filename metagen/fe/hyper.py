@@ -113,9 +113,9 @@ class Hyperelastic:
                 G = mu * self._G(sl)
                 for i in range(3):
                     M[:, :, i, :, i] += G
-                yield sl, np.ascontiguousarray(M.transpose(0, 1, 3, 2, 4))  # (e, a, b, i, k)
+                yield sl, M  # (e, a, i, b, k)
 
-        return a._blocks(gen())
+        return a._csr(gen())
 
     # ---------------------------------------------------------------- stresses
     def first_piola(self, u: np.ndarray) -> np.ndarray:
