@@ -366,6 +366,71 @@ def test_a_stale_direction_that_climbs_the_energy_is_refused_and_the_tangent_ref
     assert nxt.residual < 1e-5 and nxt.refreshes >= 1
 
 
+def test_a_stale_step_that_raised_the_residual_is_taken_back():
+    """A modified-Newton step that lowers the energy can still raise the residual: past the
+    onset an older factor's direction runs along the stiff modes (on the paper's coarse
+    path the first stale step of a strain step took the residual from 1 to 3-30). Such a
+    step is taken back and the tangent refreshed where it started. The stale factor here
+    is the state's own tangent's plus a push along its stiffest mode, sized so that the
+    full step still lowers the energy but leaves a residual larger than the start's: the
+    next iteration is a fresh one at the start's residual, and the step converges."""
+    from dataclasses import replace
+
+    from scipy.sparse.linalg import eigsh
+
+    pr, t, w, L = _column(0.005)
+    st = pr.solve(0.0002 * L, 0.0, pr.rest())
+    K = pr.reduced_tangent(pr.hyper.tangent(st.u), st.dz, 0.0, None)
+    own, dz = factor(K), 0.0004 * L
+    r = pr.T.T @ pr.hyper.force(pr.displacement(st.q, dz, 0.0))
+    lam, V = eigsh(K, k=1, which="LA")
+    v = V[:, 0] - (V[:, 0] @ r) / (r @ r) * r
+    v /= np.linalg.norm(v)
+    # the push a along v raises the residual past |r| where a lam > |r|, and leaves the
+    # energy lower where a^2 lam < r . K^-1 r: between the two bounds
+    a = math.sqrt(np.linalg.norm(r) / lam[0] * math.sqrt(r @ own.solve(r) / lam[0]))
+
+    class Pushed:
+        negative = 0
+
+        def solve(self, b):
+            return own.solve(b) - a * v
+
+    pr.trace = []
+    nxt = pr.solve(dz, 0.0, replace(st, factor=Pushed(), tangent=None))
+    (_d0, r0, fresh0, step0), (_d1, r1, fresh1, _s1) = pr.trace[:2]
+    assert (fresh0, step0) == (False, 1.0)  # the stale step was taken whole
+    assert fresh1 and r1 == r0 and pr.stats["undone"] == 1
+    assert nxt.residual < 1e-5
+
+
+def test_an_arc_corrector_that_crawls_hands_its_step_back_at_once(monkeypatch):
+    """Fresh tangents whose directions the line search cuts to its shortest step, a 1-2 %
+    residual an iteration, have never finished an arc step of the paper's coarse path: all
+    four such tries ran ten fresh tangents into the iteration limit. After CRAWL of them in a
+    row the step is handed back to be cut, saying so. Here no trial point ever lowers the
+    residual's norm (each is scored at 1e300), so every iteration is a fresh one taken at
+    1/32 of its step; the old loop ran them to the limit."""
+    from metagen.fe.nonlinear import CRAWL, MAX_ITER
+
+    pr0, t, w, L = _column(0.005)
+    X = pr0.plates.nodes
+    bottom = np.flatnonzero(np.isclose(X[:, 2], 0.0))
+    pl = Plates(X, ((pr0.top, -1.0, 1.0), (bottom, 0.0, 0.0)))
+    pr = Problem(pr0.hyper, free_map(pr0.hyper.asm.ndof, pl.dofs()), pl, pr0.top, True)
+    before = pr.solve(0.0002 * L, 0.0, pr.rest())
+    prev = pr.solve(0.0004 * L, before.theta, before)
+    prev.before = before
+    monkeypatch.setattr(pr, "_residual", lambda q, dz, theta: 1e300)
+    pr.trace = []
+    with pytest.raises(FESolveError, match="fresh tangents in a row") as err:
+        pr.solve_arc(prev, before, 0.0002 * L, 1.0)
+    # the first iteration, on prev's factor, is refused (a stale direction that never
+    # descends); then CRAWL fresh ones
+    assert err.value.iterations == CRAWL + 1 < MAX_ITER
+    assert [(fresh, step) for _dz, _r, fresh, step in pr.trace] == [(True, 1 / 32)] * CRAWL
+
+
 def test_the_tangent_summed_straight_into_csr_is_the_block_sum():
     """The hyperelastic tangent's element matrices go straight into the dof-level CSR
     values; the same matrices through the block pattern (the linear tier's path) give the

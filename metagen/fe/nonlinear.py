@@ -29,11 +29,21 @@ MAX_ITER = 14
 MODIFIED_RATE = 0.3  # a modified-Newton iteration must cut the residual by this, else refresh
 PATIENCE = 3  # fresh tangents in a row without a new smallest residual: hand the step on
 ARC_CORRECTION = 0.5  # of the arc step: the most one corrector iteration moves the plates
+# an arc corrector whose fresh tangents' steps are cut to CRAWL_STEP or less this many times
+# in a row is crawling (1-2 % of the residual an iteration, ten fresh tangents before the
+# iteration limit, and every such try of the paper's coarse path failed at that limit): the
+# step is handed back to be cut at once
+CRAWL, CRAWL_STEP = 3, 1.0 / 16
 RTOL = 1e-5  # residual over the largest nodal force (a buckled plateau stalls near 1e-6)
 # a tangent factored during the iterations at a residual below this is the converged state's
 # (its inertia and the next step's predictor): Newton is then in its quadratic basin, the
 # state one or two corrections away
 REUSE_BELOW = 1e-3
+# an iterate's tangent tells what a step passed (a bifurcation, a snap) only near an
+# equilibrium: where the residual is at least the largest force the part carries, no state is
+# near (past the onset a clamped predictor landed at 7.9 of it, its tangent with six negative
+# eigenvalues on a stable path; the iterates at the onset that saw its one were at 0.01-0.06)
+INERTIA_BELOW = 1.0
 GROW, CUT = 1.6, 0.5
 MIN_STEP_FRACTION = 1e-4  # of the first step: below this a path gives up
 
@@ -283,9 +293,11 @@ class Problem:
         plates' move), or from rest. ``patience``: give up after that many fresh tangents in
         a row that bring no new smallest residual (where a caller has another method to
         hand the step to). ``watch_iterates``: report the most negative eigenvalues of the
-        tangents met on the way (a bifurcation or snap passed within the step); off where
-        the step starts on a buckled path whose iterates are off it by construction, as
-        the arc's are. Raises :class:`FESolveError` if it does not converge."""
+        tangents met on the way (a bifurcation or snap passed within the step), of iterates
+        within INERTIA_BELOW of equilibrium; off where the step starts on a buckled path
+        whose iterates are off it by construction, as the arc's are. A stale step that
+        lowered the energy but raised the residual is taken back and the tangent refreshed
+        where it started. Raises :class:`FESolveError` if it does not converge."""
         T, h = self.T, self.hyper
         q, theta = np.zeros(T.shape[1]), float(theta0)
         if prev is not None:
@@ -295,15 +307,26 @@ class Problem:
         fac = None if prev is None else prev.factor
         last, res, passed, refreshes = math.inf, math.inf, 0, 0
         best, fruitless, near = math.inf, 0, None  # near: a fresh (K, factor) below REUSE_BELOW
+        undo = None  # where the last step was a stale one: the iterate before it, its residual
         for it in range(1, max_iter + 1):
-            u = self.displacement(q, dz, theta)
-            f = self._force(u)
-            r = T.T @ f
-            fz, tq = self.reactions(f)
-            if self.free_rotation:
-                r = np.append(r, self.plates.motion(dz, theta, 1) @ f)
-            scale = max(abs(fz), np.abs(f).max(), self.force_floor)
-            res = float(np.linalg.norm(r)) / scale
+            while True:
+                u = self.displacement(q, dz, theta)
+                f = self._force(u)  # the iterate before a stale step: remembered
+                r = T.T @ f
+                fz, tq = self.reactions(f)
+                if self.free_rotation:
+                    r = np.append(r, self.plates.motion(dz, theta, 1) @ f)
+                scale = max(abs(fz), np.abs(f).max(), self.force_floor)
+                res = float(np.linalg.norm(r)) / scale
+                if undo is None or res <= undo[2] or res < rtol:
+                    break
+                # a stale step that lowered the energy but raised the residual (past the
+                # onset its direction runs along the stiff modes): taken back, and the
+                # tangent refreshed where it started
+                q, theta = undo[0], undo[1]
+                undo = fac = None
+                self.stats["undone"] = self.stats.get("undone", 0) + 1
+            undo = None
             if res < rtol:
                 return self._converged(u, q, dz, theta, f, it - 1, res, passed, refreshes, near)
             if not math.isfinite(res):
@@ -319,7 +342,7 @@ class Problem:
                 fac = self._factor(K, dz, theta, f)
                 near = (K, fac) if res < REUSE_BELOW else None
                 refreshes += 1
-                if watch_iterates and fac.negative is not None:
+                if watch_iterates and fac.negative is not None and res < INERTIA_BELOW:
                     passed = max(passed, fac.negative)
             else:
                 self.stats["modified"] += 1
@@ -351,6 +374,7 @@ class Problem:
                     fac, last = None, math.inf
                     continue
                 break
+            undo = (q, theta, res) if stale else None
             q, theta = qn, tn
             self.stats["iterations"] += 1
             if self.trace is not None:
@@ -389,7 +413,7 @@ class Problem:
         # most of a factorisation's time)
         fac = prev.factor if x_b is not None else None
         last, res, refreshes = math.inf, math.inf, 0
-        best, fruitless, near = math.inf, 0, None
+        best, fruitless, near, crawl = math.inf, 0, None, 0
         for it in range(1, max_iter + 1):
             u = self.displacement(q, dz, theta)
             f = self._force(u)
@@ -460,9 +484,17 @@ class Problem:
             self.stats["iterations"] += 1
             if self.trace is not None:
                 self.trace.append((dz, res, not stale, step))
+            crawl = crawl + 1 if not stale and step <= CRAWL_STEP else 0
+            if crawl >= CRAWL:
+                break
+        why = (
+            f"; {crawl} fresh tangents in a row moved {CRAWL_STEP:.3g} of their step or less"
+            if crawl >= CRAWL
+            else ""
+        )
         err = FESolveError(
             f"arc length did not converge from dz = {prev.dz:.6g} mm by ds = {ds:.3g} mm "
-            f"(residual {res:.2e} after {it} iterations)"
+            f"(residual {res:.2e} after {it} iterations{why})"
         )
         err.residual = res if math.isfinite(res) else None
         err.iterations = it

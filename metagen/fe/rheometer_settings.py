@@ -17,8 +17,10 @@ from .results import LEVELS
 # 7: a state takes its last fresh iterate's factor where that was in Newton's basin;
 # 8: past the onset a strain step grows after up to four fresh tangents (9 was a reverted
 # trial's, whose entries may be on file); 10: a stale Newton direction that never descends
-# refreshes the tangent instead of taking the shortest step
-RHEOMETER_VERSION = 10
+# refreshes the tangent instead of taking the shortest step; 11: a stale step that raised the
+# residual is taken back, a crawling arc corrector hands its step back, the tangent summed
+# straight into CSR (round-off)
+RHEOMETER_VERSION = 11
 TORSION_DELTAS = (0.005, 0.03, 0.06, 0.10)
 TORSION_PHIS = (0.025, 0.05, 0.075, 0.1)  # rad, the torsion's recorded angles
 DOMAINS = {
