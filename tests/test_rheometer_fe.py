@@ -131,6 +131,35 @@ def test_the_sector_and_the_wedge_agree_where_the_state_keeps_the_half_turn(both
     assert got["sector"][1] == pytest.approx(got["wedge"][1], rel=2e-3)
 
 
+def test_g_s_is_the_torques_slope_from_the_pre_compressed_state():
+    """A buckled state clamped at its gap already carries a torque at phi = 0 (the
+    compression's own twist, held by the plates; 0.028 N mm at delta = 0.06 on the paper's
+    default wedge). G_s is the slope of the torque the twist adds, by the paper's F_s = tau
+    / R = G_s J phi / (R h), as G_n is of the normal force's rise: the same torsion curve with
+    any torque at rest gives the same moduli. Fitted through the origin, the torque at rest
+    had made G_s 2.8x the slope there."""
+    from metagen.fe.rheometer import moduli
+
+    d, s = Design(), Settings()
+    J, h, Y = d.polar_moment, d.h0 * (1 - 0.06), s.material.youngs
+    phi = np.linspace(0.0, 0.1, 5)
+    G_n, G_s = 0.0009 * Y, 0.00017 * Y  # the slope and curvature the moduli stand for
+    Fn = 0.75 + G_n * J * (phi / h) ** 2 + 0.002 * phi
+    got = []
+    for tau0 in (0.0, 0.028, -0.05):
+        tau = tau0 + G_s * J * phi / h - 0.25 * phi**2
+        recs = [
+            {"phi_rad": p_, "force_N": f, "torque_N_mm": t}
+            for p_, f, t in zip(phi, Fn, tau, strict=True)
+        ]
+        m = moduli(d, s, recs, 0.06)
+        assert m["G_s_over_Y"] == pytest.approx(0.00017, rel=1e-9)
+        assert m["G_n_over_Y"] == pytest.approx(0.0009, rel=1e-9)
+        assert m["torque_at_rest_N_mm"] == tau0
+        got.append(m["G_s_over_Y"])
+    assert max(got) - min(got) < 1e-15
+
+
 def test_the_wedge_refuses_the_even_family_by_name(tmp_path):
     from metagen.cli.predict import Family, FEDomain
     from metagen.fe.rheometer import DOMAINS, SEEDS

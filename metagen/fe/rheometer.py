@@ -748,14 +748,18 @@ def twist(b: Body, start, delta: float, progress=None):
 def moduli(design: Design, settings: Settings, records: list[dict], delta: float) -> dict:
     """G_n and G_s by the paper's definitions at the gap h = h0 (1 - delta):
     F_n = G_n J (phi / h)^2, F_s = tau / R = G_s J phi / (R h), from least-squares fits
-    F_n = a phi + b phi^2 and tau = c phi + e phi^2 over the recorded angles (a: the linear
-    coupling a chiral, buckled state has; G_n from b, G_s from c)."""
+    F_n = a phi + b phi^2 and tau = c phi + e phi^2 over the recorded angles, both taken
+    from the pre-compressed state at phi = 0 (a: the linear coupling a chiral, buckled state
+    has; G_n from b, G_s from c). A buckled state clamped at its gap already carries a
+    torque there, the compression's own twist held by the plates (0.028 N mm at delta = 0.06
+    on the paper's default wedge), which is not the twist's: fitted through the origin with
+    it, c came out 2.8x the torque's slope there."""
     d = design
     J, h = d.polar_moment, d.h0 * (1.0 - delta)
     Y = settings.material.youngs
     phi = np.array([r["phi_rad"] for r in records])
     Fn = np.array([r["force_N"] for r in records]) - records[0]["force_N"]
-    tau = np.array([r["torque_N_mm"] for r in records])
+    tau = np.array([r["torque_N_mm"] for r in records]) - records[0]["torque_N_mm"]
     A = np.column_stack([phi, phi**2])
     (a1, b2), *_ = np.linalg.lstsq(A, Fn, rcond=None)
     (c1, _e2), *_ = np.linalg.lstsq(A, tau, rcond=None)
@@ -764,4 +768,5 @@ def moduli(design: Design, settings: Settings, records: list[dict], delta: float
         "G_n_over_Y": float(b2 * h**2 / J / Y),
         "G_s_over_Y": float(c1 * h / J / Y),
         "F_n_linear_N_per_rad": float(a1),
+        "torque_at_rest_N_mm": float(records[0]["torque_N_mm"]),
     }

@@ -19,7 +19,7 @@ from .results import LEVELS
 # trial's, whose entries may be on file); 10: a stale Newton direction that never descends
 # refreshes the tangent instead of taking the shortest step; 11: a stale step that raised the
 # residual is taken back, a crawling arc corrector hands its step back, the tangent summed
-# straight into CSR (round-off)
+# straight into CSR (round-off), G_s from the torque's change from the pre-compressed state
 RHEOMETER_VERSION = 11
 TORSION_DELTAS = (0.005, 0.03, 0.06, 0.10)
 TORSION_PHIS = (0.025, 0.05, 0.075, 0.1)  # rad, the torsion's recorded angles
