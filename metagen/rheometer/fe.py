@@ -31,12 +31,12 @@ from pathlib import Path
 import numpy as np
 
 from ..design import Design
-from ..fe.factor import mkl_threads, mkl_threads_here
 from ..fe.forked import cores
 from ..fe.rheometer_settings import DOMAINS, RHEOMETER_VERSION, Settings
 
-# the FE stack (gmsh, scikit-fem, scipy's sparse solvers) is imported where a run computes:
-# a cached run is read without it (0.35 s of a repeat's 1.9 s)
+# the FE stack (gmsh, scikit-fem, scipy's sparse solvers and MKL's thread control) is
+# imported where a run computes: a cached run is read without it (0.35 s of a repeat's 1.9
+# s; the factor module alone, scipy.sparse with its solvers, 0.3 s of 1.0 s on 2026-12-25)
 
 PLATEAU_FROM = 1.3  # the plateau's slope is taken from delta = 1.3 delta_b ...
 PLATEAU_TO = 0.9  # ... to 0.9 of delta_c (or to the last strain reached)
@@ -343,6 +343,7 @@ def run(
         data["cached"] = True
         data["seconds"] = time.perf_counter() - t0
         return data
+    from ..fe.factor import mkl_threads, mkl_threads_here
     from ..fe.rheometer import body, free_seed, moduli, twist
 
     partial = {}
@@ -601,6 +602,7 @@ class _Beside:
     def __init__(self, job, path: Path | None):
         import mmap
 
+        from ..fe.factor import mkl_threads_here
         from ..fe.forked import Forked
 
         self._shared = mmap.mmap(-1, 24)  # child's fraction, child done, parent done
