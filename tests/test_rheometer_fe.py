@@ -694,6 +694,53 @@ def test_a_cached_run_reads_back_with_todays_headline_numbers(tmp_path):
     assert data["reasons"]["delta_c_contact"]
 
 
+def test_a_part_without_facing_walls_has_no_contact_onset_and_strict_files(tmp_path):
+    """Round pores have no walls that face each other across a void within the gap's reach,
+    so the gap is undefined at every state: the run says there is no contact onset to find
+    (once, not per compression), and no Infinity reaches its JSON (stdout or file) nor an
+    "inf" its CSVs (an empty cell). Found by running random designs through the command."""
+    args = ["test", "--tier", "fe", "--layers", "1", "--a", "0", "--b", "0", "--c", "4.2"]
+    args += ["--delta-max", "0.002", "--delta", "0.001", "--phi-max", "0.01"]
+    res = runner.invoke(app, [*args, "--out", str(tmp_path), "--name", "round", "--json"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.output, parse_constant=_no_nan)
+    assert data["delta_c_contact"] is None
+    assert data["reasons"]["delta_c_contact"] == R.NO_FACING_WALLS == data["contact_reason"]
+    for key in ("compression", "compression_clamped"):
+        assert data[key]["gap_mm"] and all(g is None for g in data[key]["gap_mm"])
+        assert data[key]["contact_reason"] == R.NO_FACING_WALLS
+    folder = tmp_path / "round"
+    json.loads((folder / "fe_rheometer.json").read_text(), parse_constant=_no_nan)
+    for csv in folder.glob("*.csv"):
+        text = csv.read_text()
+        assert "inf" not in text and "nan" not in text.lower(), csv.name
+    head, first = (folder / "fe_compression.csv").read_text().splitlines()[:2]
+    assert first.split(",")[head.split(",").index("gap_mm")] == ""
+
+
+def test_a_cached_run_without_facing_walls_reads_back_with_its_reason(tmp_path):
+    """A record finished before that reason existed (its gaps inf, its reason a "smallest gap
+    inf mm") reads back with the reason that is true of it."""
+    d = list(np.linspace(0.0, 0.002, 3))
+    s = Settings(delta_max=0.002, torsion_deltas=())
+    old = "the facing pore walls did not touch by delta = 0.0020 (smallest gap inf mm of inf)"
+    curve = {"delta": d, "stress_over_Y": d, "twist_rad": [0.0] * 3, "gap_mm": [math.inf] * 3}
+    curve["ring_rotation_rad"] = [[0.0, 0.0]] * 3
+    stale = {
+        "compression": {**curve, "delta_c_contact": None, "contact_reason": old},
+        "compression_clamped": {**curve, "delta_c_contact": None, "contact_reason": old},
+        "delta_c_contact": None,
+        "contact_reason": f"torque-free: {old}; clamped: {old}",
+        "torsion": [],
+        "reasons": {},
+    }
+    (tmp_path / f"{R.cache_key(Design(), s)}.json").write_text(json.dumps(stale))
+    data = R.run(Design(), s, cache=tmp_path)
+    assert data["cached"] and data["reasons"]["delta_c_contact"] == R.NO_FACING_WALLS
+    assert data["compression"]["contact_reason"] == R.NO_FACING_WALLS
+    assert data["compression_clamped"]["contact_reason"] == R.NO_FACING_WALLS
+
+
 @pytest.mark.slow
 def test_the_paper_design_buckles_at_the_linear_onset_twists_and_has_g_n_negative_before(
     tmp_path,

@@ -3,7 +3,6 @@ print)."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from . import common as C
@@ -146,6 +145,7 @@ def run_fe(
 ):
     with C.guard("running the nonlinear FE rheometer", opts):
         from ..calibration import cache_dir
+        from ..io.report import json_text
         from ..io.rheometer_fe import write
         from ..rheometer import fe as R
 
@@ -179,7 +179,7 @@ def run_fe(
         if json_out:
             keep = {k: v for k, v in data.items() if k not in ("torsion_curves",)}
             keep["files"] = [str(f) for f in files]
-            C.echo(json.dumps(keep, default=float))
+            C.echo(json_text(keep))
             return
         r = data["reasons"]
 

@@ -51,8 +51,15 @@ def json_bytes(obj) -> bytes:
     return (json.dumps(_clean(obj), indent=2, allow_nan=False) + "\n").encode()
 
 
+def json_text(obj, indent: int | None = None) -> str:
+    """Strict JSON of ``obj``: a non-finite float is null (JSON has no NaN or Infinity; the
+    record's reasons say why a value is missing), numpy scalars plain numbers."""
+    return json.dumps(_clean(obj), indent=indent, allow_nan=False, default=float)
+
+
 def csv_bytes(rows: list[dict], columns: list[str] | None = None) -> bytes:
-    """A CSV table of flat dict rows (floats with 9 significant digits)."""
+    """A CSV table of flat dict rows (floats with 9 significant digits; a non-finite one an
+    empty cell, as a value the row does not have)."""
     import csv
     import io
 
@@ -61,7 +68,11 @@ def csv_bytes(rows: list[dict], columns: list[str] | None = None) -> bytes:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(columns)
     for r in rows:
-        w.writerow(
-            [f"{v:.9g}" if isinstance(v, float) else v for v in (r.get(c, "") for c in columns)]
-        )
+        w.writerow([_cell(v) for v in (r.get(c, "") for c in columns)])
     return buf.getvalue().encode()
+
+
+def _cell(v):
+    if isinstance(v, float):
+        return f"{v:.9g}" if math.isfinite(v) else ""
+    return v

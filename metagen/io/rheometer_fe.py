@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import ensure_dir, write_all
-from .report import csv_bytes
+from .report import csv_bytes, json_text
 
 _STEP_KEYS = ("iterations", "residual", "negative_eigenvalues")
 
@@ -204,5 +204,5 @@ def write(data: dict, folder: Path) -> list[Path]:
     for name, r in rows.items():
         blobs[folder / f"{name}.csv"] = csv_bytes(r)
         blobs[folder / f"{name}.png"] = pngs[name]
-    blobs[folder / "fe_rheometer.json"] = json.dumps(data, default=float, indent=1).encode()
+    blobs[folder / "fe_rheometer.json"] = json_text(data, indent=1).encode()
     return write_all(blobs)

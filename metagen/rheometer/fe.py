@@ -151,12 +151,22 @@ def _not_run() -> dict:
     return {"records": [], "steps": [], "why": {"reason": why}, "stats": {}, "not_run": why}
 
 
+# the gap (:class:`~metagen.fe.rheometer.Gap`) pairs wall nodes whose normals face each other
+# across a void within its reach: a pore without teeth (a round one, say) has none
+NO_FACING_WALLS = (
+    "no two pore walls face each other across a pore within the gap's reach (a pore without "
+    "teeth, such as a round one): the walls cannot meet, so there is no contact onset to find"
+)
+
+
 def _contact(experiment: dict):
     """First contact of a compression: the gap's zero interpolated between its last two
     states, or None with the reason."""
     if experiment.get("not_run"):
         return None, experiment["not_run"]
     rec = experiment["records"]
+    if not math.isfinite(experiment["why"].get("initial_gap_mm", 0.0)):
+        return None, NO_FACING_WALLS
     g = [r["gap_mm"] for r in rec]
     if g[-1] <= 0.0 and len(g) >= 2:
         d1, d0 = rec[-1]["delta"], rec[-2]["delta"]
@@ -295,6 +305,13 @@ HEADLINE_REASONS = (
 )
 
 
+def _no_facing_walls(curve: dict | None) -> bool:
+    """Whether a compression's gap was never defined: no facing walls (:data:`NO_FACING_WALLS`;
+    a record holds inf or, read back from strict JSON, null for every state)."""
+    g = (curve or {}).get("gap_mm") or []
+    return bool(g) and all(x is None or not math.isfinite(x) for x in g)
+
+
 def read_finished(path: Path) -> dict:
     """A finished run's record as :func:`run` returns it from the cache: its headline
     numbers recomputed from its curves by today's rules (:func:`_headline`)."""
@@ -307,6 +324,14 @@ def _headline(data: dict) -> dict:
     """The headline numbers and their reasons put into ``data`` from its curves
     (:func:`summarise`), replacing any a cached record holds: they are a pure function of
     the curves, so a run finished under older rules reads back under today's."""
+    # a run finished before the reason for a part without facing walls was its own: the
+    # gap's curves say so (every state's gap undefined)
+    curves = [data.get("compression"), data.get("compression_clamped")]
+    for curve in curves:
+        if _no_facing_walls(curve) and curve.get("delta_c_contact") is None:
+            curve["contact_reason"] = NO_FACING_WALLS
+    if data.get("delta_c_contact") is None and all(map(_no_facing_walls, curves)):
+        data["contact_reason"] = NO_FACING_WALLS
     headline = summarise(data)
     data.update({k: v for k, v in headline.items() if k not in ("reasons", "clamped")})
     if headline["clamped"] is not None:
@@ -504,7 +529,13 @@ def run(
     # at one strain in both)
     met = [(v, k) for v, k in ((dc_free, "torque-free"), (dc_clamped, "clamped")) if v is not None]
     dc, dc_from = min(met) if met else (None, None)
-    contact_reason = None if met else f"torque-free: {free_reason}; clamped: {clamped_reason}"
+    contact_reason = (
+        None
+        if met
+        else free_reason
+        if free_reason == clamped_reason
+        else f"torque-free: {free_reason}; clamped: {clamped_reason}"
+    )
     comp = _columns(fr)
     data = {
         "design": design.to_dict(),
