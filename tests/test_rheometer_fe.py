@@ -455,6 +455,28 @@ def test_a_path_that_stopped_before_the_linear_onset_has_no_onset():
     assert past["delta_b"] == pytest.approx(0.005) and past["twist_coefficient"] == pytest.approx(
         0.7
     )
+    # the clamped tier holds the top; the torque-free problem's own onset, where the run
+    # found it, is the one its compression is judged by (a short part twists far earlier)
+    own = {**base, "delta_b_linear": 0.03, "delta_b_linear_even": 0.02}
+    own["delta_b_linear_torque_free"] = 0.004
+    assert R.summarise(own)["delta_b"] == pytest.approx(0.005)
+    own["delta_b_linear_torque_free"] = 0.012
+    assert "before the torque-free linear onset (0.012)" in R.summarise(own)["reasons"]["delta_b"]
+
+
+def test_a_twist_that_did_not_grow_past_a_lost_stability_says_so():
+    """A perfect part (no imperfection) passes the bifurcation on its untwisted branch: its
+    tangent turns indefinite, its twist stays zero. That is not "no buckling": the reason
+    names the strain where stability was lost."""
+    d = np.linspace(0.0, 0.02, 11)
+    neg = [0] * 5 + [1] * 6  # indefinite from delta = 0.01
+    curve = {"delta": list(d), "stress_over_Y": list(0.1 * d), "twist_rad": [0.0] * 11}
+    base = {"delta_c_contact": None, "torsion": [], "delta_b_linear": 0.03}
+    out = R.summarise({**base, "compression": {**curve, "negative_eigenvalues": neg}})
+    assert out["delta_b"] is None
+    assert "lost stability by delta = 0.01:" in out["reasons"]["delta_b"]
+    plain = R.summarise({**base, "compression": {**curve, "negative_eigenvalues": [0] * 11}})
+    assert "no buckling in the twist mode" in plain["reasons"]["delta_b"]
 
 
 def test_the_torque_free_compression_is_seeded_with_its_own_softest_mode(small_body):
@@ -479,6 +501,17 @@ def test_the_torque_free_compression_is_seeded_with_its_own_softest_mode(small_b
     assert abs(k) > 1e-4  # the top turns
     assert np.abs(U[:, :2] - k * turn).max() < 1e-9 and np.abs(U[:, 2]).max() < 1e-12
     assert np.allclose(bf.X, b.wedge.nodes + b.amplitude_mm * m)
+    # the torque-free problem's own linear onset: far below the clamped tier's on two layers
+    # (0.0074 against 0.025), and where the perfect part's path turns unstable (its tangent's
+    # inertia, an independent measure: none negative at 0.9 of it, one at 1.1)
+    onset = info["delta_b_linear"]
+    assert 0.0 < onset < 0.5 * b.wedge.delta_b_linear
+    perfect = body(b.design, replace(b.settings, imperfection=0.0), b.wedge)
+    perfect.congruence = b.congruence
+    pr = perfect.problem(True)
+    rest = pr.rest()
+    below, above = (pr.solve(f * onset * b.design.h0, 0.0, rest) for f in (0.9, 1.1))
+    assert below.negative_eigenvalues == 0 and above.negative_eigenvalues >= 1
 
 
 @pytest.mark.parametrize("ran", [("free",), ("clamped",), ()])

@@ -211,10 +211,9 @@ def run_fe(
             ),
             (
                 "delta_b",
-                f"{C.fmt(data['delta_b'], '.4f')} (twist fit; linear FE "
-                f"{data['delta_b_linear']:.4f})"
+                f"{C.fmt(data['delta_b'], '.4f')} (twist fit; {_linear(data)})"
                 if data.get("delta_b") is not None
-                else f"{q('delta_b', '')}; linear FE {data['delta_b_linear']:.4f}",
+                else f"{q('delta_b', '')}; {_linear(data)}",
             ),
             (
                 "twist",
@@ -277,3 +276,11 @@ def run_fe(
         rows.append(("time", f"{data['seconds']:.1f} s" + (" (cached)" if data["cached"] else "")))
         rows += [("wrote", str(f)) for f in files]
         C.echo(C.table(rows))
+
+
+def _linear(data: dict) -> str:
+    """The linear onsets beside the twist's: the clamped tier's, and the torque-free
+    problem's own where the run found it."""
+    free = data.get("delta_b_linear_torque_free")
+    own = "" if free is None else f", torque-free {free:.4f}"
+    return f"linear FE {data['delta_b_linear']:.4f}{own}"

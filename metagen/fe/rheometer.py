@@ -470,7 +470,8 @@ def free_seed(b: Body) -> tuple[Body, dict]:
     pr = perfect.problem(True)
     at = FREE_SEED_AT * w.delta_b_linear
     try:
-        st = pr.solve(at * d.h0, 0.0, pr.rest())
+        rest = pr.rest()
+        st = pr.solve(at * d.h0, 0.0, rest)
         f = perfect.hyper.force(st.u)
         A = pr.reduced_tangent(st.tangent, st.dz, st.theta, f).tocsc()  # what st.factor holds
         n = A.shape[0]
@@ -479,6 +480,7 @@ def free_seed(b: Body) -> tuple[Body, dict]:
         mu, V = spla.eigsh(A, k=2, sigma=0.0, OPinv=inv, which="LM", v0=v0, tol=1e-8)
     except (FESolveError, spla.ArpackNoConvergence, ValueError) as exc:
         return b, {"mode": "the clamped linear mode (as the clamped compression)", "why": str(exc)}
+    onset, onset_why = _free_onset(pr, rest, A, at)
     j = int(np.argmin(mu))
     turn = pr.plates.motion(st.dz, st.theta, 1)  # d u / d theta of the plates
     mode = _unit((pr.T @ V[:-1, j] + turn * V[-1, j]).reshape(-1, 3))
@@ -489,7 +491,42 @@ def free_seed(b: Body) -> tuple[Body, dict]:
         f"the top free to turn) at delta = {at:.4g}",
         "eigenvalue": float(mu[j]),
         "next_eigenvalue": float(np.max(mu)),
+        "delta_b_linear": onset,
+        **({"delta_b_linear_why": onset_why} if onset_why else {}),
     }
+
+
+def _free_onset(pr, rest, A, at: float) -> tuple[float | None, str | None]:
+    """The torque-free problem's own linear onset: where the perfect part's tangent on the
+    unknowns (the top free to turn), taken linear in delta between rest (A0) and ``at`` (A,
+    the secant of the pre-buckling path), turns singular: A0 phi = (at / delta) (A0 - A) phi,
+    the largest at / delta. The clamped tier's onset holds the top; a short part twists far
+    earlier with it free (the paper's pore, coarse wedge: one layer 0.0103 against 0.0291
+    clamped, two layers 0.0074 against 0.0250, four 0.00556 against 0.00551; the twist fits
+    of their torque-free runs: 0.0095, -, 0.00556). Returns (onset, None) or (None, why)."""
+    import scipy.sparse.linalg as spla
+
+    try:
+        A0 = pr.reduced_tangent(rest.tangent, 0.0, 0.0, np.zeros(pr.hyper.asm.ndof)).tocsr()
+        n = A0.shape[0]
+        inv = spla.LinearOperator((n, n), matvec=rest.factor.solve, dtype=float)
+        v0 = np.random.default_rng(1).standard_normal(n)
+        mu = spla.eigsh(
+            (A0 - A).tocsr(),
+            k=1,
+            M=A0,
+            Minv=inv,
+            which="LA",
+            tol=1e-8,
+            ncv=12,
+            v0=v0,
+            return_eigenvectors=False,
+        )
+    except (FESolveError, spla.ArpackNoConvergence, ValueError) as exc:
+        return None, f"the torque-free linear onset was not found: {exc}"
+    if not (mu[0] > 0 and math.isfinite(mu[0])):
+        return None, "the perfect part's torque-free tangent does not soften with compression"
+    return float(at / mu[0]), None
 
 
 def _record(b: Body, st, delta: float, phi: float) -> dict:

@@ -184,13 +184,17 @@ def _curve(
     dc: float | None,
     what: str,
     linear: float | None = None,
+    negative: np.ndarray | None = None,
+    linear_name: str = "the linear FE onset",
 ):
     """One compression's numbers: (Y_eff before buckling, plateau slope, A, delta_b,
     reasons), each None with its reason where the curve does not have it. ``tw`` is the
     rotation whose growth marks the onset (``what`` names it). A path that stopped before
-    ``linear`` (the linear tier's lowest onset) has no onset: what the rotation did by then
-    is the imperfection's coupling (a one-layer part run to 0.004 fitted "delta_b 0.0017"
-    from a twist of 2 mrad, its linear onset 0.029)."""
+    ``linear`` (the linear onset of its own problem, ``linear_name``) has no onset: what the
+    rotation did by then is the imperfection's coupling (a one-layer part run to 0.004 fitted
+    "delta_b 0.0017" from a twist of 2 mrad, its torque-free linear onset 0.0103).
+    ``negative``: the states' negative eigenvalues, where a rotation that did not grow still
+    passed a bifurcation (a perfect part stays on its untwisted branch)."""
     if len(d) == 0:
         why = "the compression was not run (--experiments)"
         return (
@@ -205,14 +209,23 @@ def _curve(
     reasons = {}
     fit = twist_fit(d, tw)
     A, db = (None, None) if fit is None else fit
+    lost = None
+    if negative is not None:
+        neg = np.array([0 if v is None else v for v in negative], dtype=float)
+        if len(neg) == len(d) and (neg > 0).any():
+            lost = float(d[np.argmax(neg > 0)])
     if fit is None:
         reasons["delta_b"] = reasons["twist_coefficient"] = (
             f"{what} did not grow before the compression stopped: no buckling in the twist mode"
+            if lost is None
+            else f"{what} did not grow, though the tangent lost stability by delta = "
+            f"{lost:.4g}: the path passed the bifurcation on its untwisted branch (nothing "
+            "seeded this twist: --imperfection)"
         )
     elif linear is not None and d.max() < linear:
         A = db = None
         reasons["delta_b"] = reasons["twist_coefficient"] = (
-            f"the compression stopped at delta = {d.max():.4g}, before the linear FE onset "
+            f"the compression stopped at delta = {d.max():.4g}, before {linear_name} "
             f"({linear:.4g}): {what} of {np.abs(tw).max():.2g} rad by then is the "
             "imperfection's coupling, not a buckling"
         )
@@ -245,13 +258,18 @@ def summarise(data: dict) -> dict:
     dc = data["delta_c_contact"]
     onsets = [data.get(k) for k in ("delta_b_linear", "delta_b_linear_even")]
     linear = min((x for x in onsets if x is not None and x > 0), default=None)
+    # the torque-free compression's own linear onset where its run found it (runs before
+    # had only the clamped tier's, which holds the top: a short part twists far earlier)
+    free = data.get("delta_b_linear_torque_free")
     Ypre, plateau, A, db, reasons = _curve(
         np.array(c["delta"]),
         np.array(c["stress_over_Y"]),
         np.array(c["twist_rad"]),
         c.get("delta_c_contact", dc),
         "the top's twist",
-        linear,
+        free if free is not None else linear,
+        c.get("negative_eigenvalues"),
+        "the torque-free linear onset" if free is not None else "the linear FE onset",
     )
     if dc is None:
         reasons["delta_c_contact"] = data.get("contact_reason") or "no contact before delta_max"
@@ -271,6 +289,7 @@ def summarise(data: dict) -> dict:
             cc.get("delta_c_contact"),
             "the rings' rotation",
             linear,
+            cc.get("negative_eigenvalues"),
         )
         creasons.pop("twist_coefficient", None)
         clamped = {
@@ -567,6 +586,7 @@ def run(
         "contact_reason": contact_reason,
         "delta_b_linear": meta["delta_b_linear"],
         "delta_b_linear_even": meta["delta_b_even"],
+        "delta_b_linear_torque_free": (free.get("seed") or {}).get("delta_b_linear"),
         "imperfection": {
             "mode": {
                 "odd": "the linear tier's lowest twist mode odd about mid-height",
