@@ -307,6 +307,16 @@ def test_help_shows_defaults_and_no_value_for_flags():
 
 
 @pytest.mark.parametrize(
+    "command", ["", "build", "predict", "test", "check", "bench", "calibrate", "design", "map"]
+)
+def test_no_flag_shows_a_value_in_help(command):
+    # typer 0.29 writes "<bool>" beside a flag unless its metavar is blank, --help included
+    out = run(*([command] if command else []), "--help").output
+    assert "--help" in out
+    assert "<bool>" not in out
+
+
+@pytest.mark.parametrize(
     "command", ["build", "predict", "test", "check", "bench", "calibrate", "design", "map"]
 )
 def test_help_writes_defaults_as_typer_does_elsewhere(command):

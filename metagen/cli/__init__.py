@@ -12,6 +12,7 @@ import sys
 from typing import Annotated
 
 import typer
+from typer.core import TyperCommand, TyperGroup
 
 from . import common
 from .bench import bench
@@ -22,7 +23,27 @@ from .design import design
 from .map import map_command
 from .predict import predict, test_harness
 
+
+class _Quiet:
+    """``--help`` shows no value, as every other flag here (typer 0.29 writes ``<bool>``)."""
+
+    def get_help_option(self, ctx):
+        option = super().get_help_option(ctx)
+        if option is not None:
+            option.metavar = ""
+        return option
+
+
+class _Command(_Quiet, TyperCommand):
+    pass
+
+
+class _Group(_Quiet, TyperGroup):
+    pass
+
+
 app = typer.Typer(
+    cls=_Group,
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
@@ -64,14 +85,14 @@ def _root(
         common.DEBUG["on"] = True
 
 
-app.command()(build)
-app.command()(predict)
-app.command("test")(test_harness)
-app.command()(check)
-app.command()(bench)
-app.command()(calibrate)
-app.command()(design)
-app.command("map")(map_command)
+app.command(cls=_Command)(build)
+app.command(cls=_Command)(predict)
+app.command("test", cls=_Command)(test_harness)
+app.command(cls=_Command)(check)
+app.command(cls=_Command)(bench)
+app.command(cls=_Command)(calibrate)
+app.command(cls=_Command)(design)
+app.command("map", cls=_Command)(map_command)
 
 
 def main():
