@@ -59,6 +59,19 @@ def check_contract(d: dict):
     assert {"method", "converged", "max_residual_N_m", "timed_out", "time_budget_s"} <= set(sv)
     assert isinstance(d["notes"], list) and all(isinstance(n, str) for n in d["notes"])
     assert all(r["G_n_sign"] in ("-", "0", "+") for r in d["regimes"])
+    if any("not positive anywhere" in n for n in d["notes"]):  # a note true of its numbers
+        assert d["G_n_peak"]["G_n_over_Y"] <= 0
+
+
+def test_a_peak_inside_the_zero_band_is_not_called_negative():
+    """At delta = 0.1 alone the paper's column has G_n = +0.00045 Y: inside the 0 band, so
+    no sign '+', yet positive; the note says it never leaves the band, not that it is
+    nowhere positive."""
+    d = predict(params_from_design(Design()), [0.1]).to_dict()
+    check_contract(d)
+    peak = d["G_n_peak"]["G_n_over_Y"]
+    assert 0 < peak < d["zero_threshold"]
+    assert any("never leaves the 0 band" in n for n in d["notes"])
 
 
 # ------------------------------------------------------------------------- layer counts

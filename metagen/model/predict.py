@@ -469,8 +469,13 @@ def _notes(pr: Prediction, db: float, dc: float, timed_out: bool, budget_s: floa
         )
     pk = pr.peak
     if pk is not None and pk["G_n_over_Y"] <= ZERO_THRESHOLD:
+        where = (
+            "G_n is not positive anywhere on the sweep"
+            if pk["G_n_over_Y"] <= 0
+            else f"G_n never leaves the 0 band (|G_n| < {ZERO_THRESHOLD:g} Y) upwards"
+        )
         notes.append(
-            f"G_n is not positive anywhere on the sweep: G_n_peak is its largest value, "
+            f"{where}: G_n_peak is its largest value, "
             f"{pk['G_n_over_Y']:.3g} Y at delta = {pk['delta']:.3g}"
         )
     if p.l == 1:
