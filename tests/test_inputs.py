@@ -68,11 +68,40 @@ def test_api_refuses_with_parameter_error(flags, toml, kwargs, name):
     assert err.value.name == name
 
 
-@pytest.mark.parametrize("args", [["--layers", "four"], ["--c", "big"], ["--pores", "8.5"]])
-def test_strings_where_numbers_go(tmp_path, args):
+@pytest.mark.parametrize(
+    "args,expected",
+    [
+        (["--layers", "four"], "an integer"),
+        (["--c", "big"], "a number"),
+        (["--pores", "8.5"], "an integer"),
+        (["--c=big"], "a number"),
+    ],
+)
+def test_strings_where_numbers_go(tmp_path, args, expected):
     res = run("build", *args, "--out", tmp_path / "o")
     assert res.exit_code == 2 and "Traceback" not in res.output
+    opt, value = args if len(args) == 2 else args[0].split("=")
+    assert f"metagen: error: invalid {opt} = '{value}': expected {expected}." in res.output
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    "args,needle",
+    [
+        (["design", "--top", "0"], "--top = '0': expected an integer in [1, 20]"),
+        (["design", "--verify", "all"], "--verify = 'all': expected one of fe, none"),
+        (["bench", "model", "--repeats", "0"], "--repeats = '0': expected an integer >= 1"),
+        (["map", "--tier", "exact"], "--tier = 'exact': expected one of screen, fe"),
+        (["predict", "--a", "0.1", "--a", "x"], "--a = 'x': expected a number"),  # the last one
+    ],
+)  # fmt: skip
+def test_a_setting_that_does_not_parse_is_named_with_its_value_and_range(args, needle):
+    """Every command answers a value of the wrong type or outside its range as metagen answers
+    any bad value: the option, the value given, what it had to be (typer 0.29 drops the
+    value: "Input should be greater than or equal to 1")."""
+    res = run(*args)
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    assert f"metagen: error: invalid {needle}." in res.output, res.output
 
 
 @pytest.mark.parametrize("value", ["'four'", "true", "[4]"])

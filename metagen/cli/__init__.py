@@ -12,38 +12,19 @@ import sys
 from typing import Annotated
 
 import typer
-from typer.core import TyperCommand, TyperGroup
 
 from . import common
 from .bench import bench
 from .build import build
 from .calibrate import calibrate
 from .check import check
+from .commands import Command, Group
 from .design import design
 from .map import map_command
 from .predict import predict, test_harness
 
-
-class _Quiet:
-    """``--help`` shows no value, as every other flag here (typer 0.29 writes ``<bool>``)."""
-
-    def get_help_option(self, ctx):
-        option = super().get_help_option(ctx)
-        if option is not None:
-            option.metavar = ""
-        return option
-
-
-class _Command(_Quiet, TyperCommand):
-    pass
-
-
-class _Group(_Quiet, TyperGroup):
-    pass
-
-
 app = typer.Typer(
-    cls=_Group,
+    cls=Group,
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
@@ -85,14 +66,14 @@ def _root(
         common.DEBUG["on"] = True
 
 
-app.command(cls=_Command)(build)
-app.command(cls=_Command)(predict)
-app.command("test", cls=_Command)(test_harness)
-app.command(cls=_Command)(check)
-app.command(cls=_Command)(bench)
-app.command(cls=_Command)(calibrate)
-app.command(cls=_Command)(design)
-app.command("map", cls=_Command)(map_command)
+app.command(cls=Command)(build)
+app.command(cls=Command)(predict)
+app.command("test", cls=Command)(test_harness)
+app.command(cls=Command)(check)
+app.command(cls=Command)(bench)
+app.command(cls=Command)(calibrate)
+app.command(cls=Command)(design)
+app.command("map", cls=Command)(map_command)
 
 
 def main():
