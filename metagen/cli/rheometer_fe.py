@@ -169,7 +169,9 @@ def run_fe(
         for d in TORSION_DELTAS:
             if d >= settings.delta_max:
                 data["reasons"][f"torsion@{d:g}"] = (
-                    f"a default pre-compression beyond --delta-max {settings.delta_max:g}: not run"
+                    f"a default pre-compression {'at' if d == settings.delta_max else 'beyond'} "
+                    f"--delta-max {settings.delta_max:g} (torsions start below the "
+                    "compression's end): not run"
                 )
         spring, why = _spring(resolved, settings.torsion_deltas)
         data["spring_model"] = spring
