@@ -213,3 +213,31 @@ def test_same_inputs_give_identical_files(tmp_path):
             j.pop(key)
         j["files"] = [os.path.basename(f) for f in j["files"]]
     assert ja == jb
+
+
+def _typed_options():
+    """(command, option, a value it cannot take) for every number and choice option of every
+    command, read from the commands themselves (a new option is covered when it is added)."""
+    import enum
+
+    import typer.main
+
+    root = typer.main.get_command(app)
+    for name, cmd in sorted(root.commands.items()):
+        for p in cmd.params:
+            opts = [o for o in getattr(p, "opts", []) if o.startswith("--")]
+            kind = getattr(getattr(p, "type_descriptor", None), "annotation", None)
+            type_name = getattr(getattr(p, "type", None), "name", "") or ""
+            numeric = kind in (int, float) or type_name.split(" ")[0] in ("integer", "float")
+            choice = (
+                isinstance(kind, type) and issubclass(kind, enum.Enum)
+            ) or type_name == "choice"
+            if opts and (numeric or choice):
+                yield name, opts[0], "1e" if numeric else "no-such-choice"
+
+
+@pytest.mark.parametrize("command,option,value", list(_typed_options()))
+def test_every_typed_option_names_a_value_it_cannot_take(command, option, value):
+    res = run(command, option, value)
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    assert f"metagen: error: invalid {option} = '{value}': expected " in res.output, res.output
