@@ -193,6 +193,31 @@ def test_other_free_variables_and_fixed_ones_are_honoured():
         _assert_meets(e, targets)
 
 
+def test_a_finite_space_is_screened_whole_and_once():
+    """Layers and pores alone: every combination once (63 designs), not thousands of draws of
+    the same few; the answer is the best of all of them by the screen's own score."""
+    from metagen.search.inverse import _scores, _screen_search
+
+    targets = [value_target("delta_c", "--delta-c", "0.15")]
+    space = _space(Design(), free=("pores", "layers"))
+    batches, scores = _screen_search(
+        targets, space, PrinterProfile(), 0.2, np.random.default_rng(0)
+    )
+    (b,) = batches
+    pairs = set(zip(b.pores.tolist(), b.layers.tolist(), strict=True))
+    lo_p, hi_p = DEFAULT_BOUNDS["pores"]
+    lo_l, hi_l = DEFAULT_BOUNDS["layers"]
+    assert len(pairs) == len(b.pores) == (hi_p - lo_p + 1) * (hi_l - lo_l + 1)
+    assert pairs == {(p, n) for p in range(lo_p, hi_p + 1) for n in range(lo_l, hi_l + 1)}
+    assert np.array_equal(scores, _scores(b, targets, 0.2)[0], equal_nan=True)
+    # a continuous variable beside them: sampled and refined, as before
+    mixed, _ = _screen_search(
+        targets, _space(Design(), free=("c", "layers")), PrinterProfile(), 0.2,
+        np.random.default_rng(0),
+    )  # fmt: skip
+    assert len(mixed) > 1
+
+
 def _target_text():
     num = st.one_of(
         st.floats(-1, 2).map(lambda v: f"{v:g}"),

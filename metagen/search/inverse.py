@@ -227,6 +227,21 @@ class Space:
             out[name] = np.clip(np.round(v), lo, hi).astype(int) if name in INTEGER else v
         return out
 
+    def grid(self, limit: int) -> dict | None:
+        """Every candidate, where the free variables are all integers with at most ``limit``
+        combinations (``--free layers`` has a handful: sampling them thousands of times
+        screens the same few designs over and over); None otherwise."""
+        if not all(name in INTEGER for name in self.free):
+            return None
+        ranges = [
+            np.arange(math.ceil(lo), math.floor(hi) + 1)
+            for lo, hi in map(self.bounds.get, self.free)
+        ]
+        if not 0 < math.prod(len(r) for r in ranges) <= limit:
+            return None
+        mesh = np.meshgrid(*ranges, indexing="ij")
+        return {name: m.ravel() for name, m in zip(self.free, mesh, strict=True)}
+
     def around(self, centres: dict, n_each: int, scale: float, rng) -> dict:
         """Gaussian perturbations of each centre, ``scale`` of each range, clipped."""
         k = len(next(iter(centres.values())))
@@ -334,6 +349,10 @@ def _screen_search(targets, space, printer, limit, rng, n0=2048, rounds=3, elite
         batches.append(res)
         scores.append(s)
 
+    every = space.grid(n0)
+    if every is not None:  # a finite space no larger than the first sample: all of it, once
+        run(every)
+        return batches, np.concatenate(scores)
     run(space.sample(n0, rng))
     for r in range(rounds):
         allv = {k: np.concatenate([getattr(b, k) for b in batches]) for k in space.free}
