@@ -195,7 +195,7 @@ def test_other_free_variables_and_fixed_ones_are_honoured():
 
 def test_a_finite_space_is_screened_whole_and_once():
     """Layers and pores alone: every combination once (63 designs), not thousands of draws of
-    the same few; the answer is the best of all of them by the screen's own score."""
+    the same few, each scored as the screen scores any candidate."""
     from metagen.search.inverse import _scores, _screen_search
 
     targets = [value_target("delta_c", "--delta-c", "0.15")]
