@@ -47,14 +47,15 @@ def build_report(
     return _clean(report)
 
 
-def json_bytes(obj) -> bytes:
-    return (json.dumps(_clean(obj), indent=2, allow_nan=False) + "\n").encode()
-
-
 def json_text(obj, indent: int | None = None) -> str:
     """Strict JSON of ``obj``: a non-finite float is null (JSON has no NaN or Infinity; the
     record's reasons say why a value is missing), numpy scalars plain numbers."""
-    return json.dumps(_clean(obj), indent=indent, allow_nan=False, default=float)
+    return json.dumps(_clean(obj), indent=indent, allow_nan=False)
+
+
+def json_bytes(obj) -> bytes:
+    """:func:`json_text` indented, as a file's bytes."""
+    return (json_text(obj, indent=2) + "\n").encode()
 
 
 def csv_bytes(rows: list[dict], columns: list[str] | None = None) -> bytes:
